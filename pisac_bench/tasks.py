@@ -1,0 +1,169 @@
+"""The protocol table: the 9 benchmark tasks of PI-SAC and the settings every wrapper uses.
+
+This module is data. The settings are those of the PI-SAC paper (Lee et al., NeurIPS 2020, section 4.1
+and appendix A) and its released code; see ``DESIGN.md`` section 3.
+
+Units: ``*_agent_steps`` count actions chosen by the agent, ``*_env_steps`` count dm_control control
+steps (env steps = agent steps x action repeat), ``*_updates`` count gradient steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import json
+from dataclasses import dataclass
+
+__all__ = [
+    "PROTOCOL_VERSION",
+    "TASKS",
+    "WRAPPER_SETTINGS",
+    "MILESTONES_ENV_STEPS",
+    "TaskSpec",
+    "default_camera_id",
+    "get_task",
+    "protocol_hash",
+]
+
+#: Bump when anything that changes scores changes (the table, the wrapper settings, evaluation).
+PROTOCOL_VERSION = "1.0"
+
+#: Settings shared by every task (DESIGN.md section 3).
+WRAPPER_SETTINGS: dict[str, int | str | bool] = {
+    "image_height": 84,
+    "image_width": 84,
+    "frame_stack": 3,
+    "frame_stack_axis": "channel",
+    "pixel_dtype": "uint8",
+    "state_dtype": "float32",
+    "state_key_order": "suite",
+    "episode_env_steps": 1000,
+    "time_limit_is_truncation": True,
+    "eval_episodes": 10,
+    "eval_policy": "deterministic",
+}
+
+#: The env steps at which scores are reported.
+MILESTONES_ENV_STEPS: tuple[int, ...] = (100_000, 500_000)
+
+# Camera of the DrQ/CURL/PI-SAC protocol: 0 everywhere, 2 for quadruped (its camera 0 is far away).
+_CAMERA_BY_DOMAIN = {"quadruped": 2}
+
+
+def default_camera_id(domain: str) -> int:
+    """Camera id the protocol renders from for a dm_control domain (0, quadruped 2)."""
+    return _CAMERA_BY_DOMAIN.get(domain, 0)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One row of the protocol table.
+
+    Attributes:
+        name: ``domain-task``, e.g. ``"cheetah-run"``.
+        action_repeat: env steps per agent step.
+        initial_collect_agent_steps: random-policy agent steps before training starts.
+        ceb_pretrain_updates: CEB-only gradient steps after the initial collection (PI-SAC only).
+        updates_per_agent_step: gradient steps per agent step ("gs" in the paper).
+        eval_every_env_steps: evaluation interval.
+        camera_id: the camera pixels are rendered from.
+        paper_pisac_100k: the paper's PI-SAC (mean, std) at 100k env steps, Table 1.
+        paper_pisac_500k: the paper's PI-SAC (mean, std) at 500k env steps, or None if not reported.
+    """
+
+    name: str
+    action_repeat: int
+    initial_collect_agent_steps: int
+    ceb_pretrain_updates: int
+    updates_per_agent_step: int
+    eval_every_env_steps: int
+    camera_id: int
+    paper_pisac_100k: tuple[float, float] | None
+    paper_pisac_500k: tuple[float, float] | None
+
+    @property
+    def domain(self) -> str:
+        """The dm_control domain name (``ball_in_cup``)."""
+        return self.name.split("-", 1)[0]
+
+    @property
+    def task(self) -> str:
+        """The dm_control task name (``catch``)."""
+        return self.name.split("-", 1)[1]
+
+
+def _row(name, ar, collect, pretrain, gs, every, p100, p500=None) -> TaskSpec:
+    return TaskSpec(
+        name=name,
+        action_repeat=ar,
+        initial_collect_agent_steps=collect,
+        ceb_pretrain_updates=pretrain,
+        updates_per_agent_step=gs,
+        eval_every_env_steps=every,
+        camera_id=default_camera_id(name.split("-", 1)[0]),
+        paper_pisac_100k=p100,
+        paper_pisac_500k=p500,
+    )
+
+
+#: The 9 benchmark tasks (DESIGN.md section 3; scores from PI-SAC Table 1).
+TASKS: dict[str, TaskSpec] = {
+    spec.name: spec
+    for spec in (
+        # PlaNet benchmark (first six).
+        _row("cartpole-swingup", 4, 1000, 5000, 2, 1000, (816, 72)),
+        _row("cartpole-balance_sparse", 2, 1000, 5000, 2, 1000, (1000, 0)),
+        _row("reacher-easy", 4, 1000, 5000, 1, 1000, (758, 167), (950, 45)),
+        _row("ball_in_cup-catch", 4, 1000, 5000, 2, 1000, (933, 16)),
+        _row("finger-spin", 1, 10000, 0, 2, 1000, (957, 45)),
+        _row("cheetah-run", 4, 10000, 10000, 4, 2500, (460, 93), (801, 23)),
+        # Dreamer benchmark.
+        _row("walker-walk", 2, 10000, 10000, 2, 2500, (514, 89), (946, 18)),
+        _row("walker-stand", 2, 10000, 10000, 2, 2500, (942, 21)),
+        _row("hopper-stand", 2, 10000, 10000, 2, 2500, (97, 147), (821, 166)),
+    )
+}
+
+
+def get_task(name: str) -> TaskSpec:
+    """The protocol row of a benchmark task.
+
+    Raises:
+        ValueError: the name is not one of the 9 tasks; the message names the closest ones.
+
+    Example:
+        >>> get_task("cheetah-run").action_repeat
+        4
+        >>> get_task("cheetah_run")
+        Traceback (most recent call last):
+        ...
+        ValueError: unknown task 'cheetah_run'; did you mean 'cheetah-run'? ...
+    """
+    if not isinstance(name, str):
+        raise TypeError(f"task name must be a str like 'cheetah-run', got {type(name).__name__}")
+    try:
+        return TASKS[name]
+    except KeyError:
+        close = difflib.get_close_matches(name, list(TASKS), n=3, cutoff=0.5)
+        hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
+        raise ValueError(
+            f"unknown task {name!r}; {hint}The benchmark tasks are: {', '.join(TASKS)}. "
+            "Names are 'domain-task'. Other dm_control suite tasks can be run off-protocol "
+            "by giving their settings explicitly (e.g. make_env('quadruped-walk', action_repeat=2))."
+        ) from None
+
+
+def protocol_hash() -> str:
+    """A stable hash (sha256 hex, 16 chars) of the task table, wrapper settings and milestones.
+
+    It depends only on the values above, never on dict order or Python version.
+    """
+    payload = {
+        "version": PROTOCOL_VERSION,
+        "tasks": {name: dataclasses.asdict(spec) for name, spec in sorted(TASKS.items())},
+        "wrapper": dict(sorted(WRAPPER_SETTINGS.items())),
+        "milestones_env_steps": list(MILESTONES_ENV_STEPS),
+    }
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -1,0 +1,59 @@
+"""Action repeat: one agent step is ``action_repeat`` env steps with the same action."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+__all__ = ["ActionRepeat"]
+
+
+class ActionRepeat(gym.Wrapper):
+    """Repeat each action ``action_repeat`` times; the reward is the sum of the inner rewards.
+
+    The repeat stops early when the episode ends inside it. ``info["env_steps"]`` is the number of
+    inner env steps the call took (the sum of the inner steps' ``info["env_steps"]``, each counting
+    as 1 where the inner env does not report it), so a counter that adds it up counts env steps.
+    The other info keys are those of the last inner step.
+
+    The semantics are those of Gymnasium's ``RepeatAction`` (Gymnasium 1.3); this wrapper adds the
+    env step count and validates the action before the first inner step, so an invalid action
+    steps nothing.
+
+    Example:
+        >>> from pisac_bench.wrappers import DMControlEnv
+        >>> env = ActionRepeat(DMControlEnv("cheetah", "run", seed=0), 4)
+        >>> _ = env.reset()
+        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> info["env_steps"]
+        4
+    """
+
+    def __init__(self, env: gym.Env, action_repeat: int) -> None:
+        if isinstance(action_repeat, bool) or not isinstance(action_repeat, int):
+            raise TypeError(f"action_repeat must be an int, got {type(action_repeat).__name__}")
+        if action_repeat < 1:
+            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+        super().__init__(env)
+        self.action_repeat = action_repeat
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Reset the inner env; ``info["env_steps"]`` is 0."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        return obs, {**info, "env_steps": 0}
+
+    def step(self, action: Any):
+        """Take up to ``action_repeat`` inner steps with ``action``."""
+        validate = getattr(self.env.unwrapped, "validate_action", None)
+        if validate is not None:
+            action = validate(action)
+        total_reward = 0.0
+        env_steps = 0
+        for _ in range(self.action_repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total_reward += float(reward)
+            env_steps += int(info.get("env_steps", 1))
+            if terminated or truncated:
+                break
+        return obs, total_reward, terminated, truncated, {**info, "env_steps": env_steps}

@@ -1,0 +1,195 @@
+"""``make_env``: the one factory that builds a protocol environment."""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from typing import Literal
+
+import gymnasium as gym
+
+from pisac_bench.tasks import TASKS, WRAPPER_SETTINGS, default_camera_id
+from pisac_bench.wrappers.action_repeat import ActionRepeat
+from pisac_bench.wrappers.dm_control_env import DMControlEnv, suite_task_names
+from pisac_bench.wrappers.frame_stack import FrameStack
+from pisac_bench.wrappers.pixels import PixelObservation
+
+__all__ = ["EnvSettings", "make_env", "resolve_env_settings"]
+
+ObsKind = Literal["pixels", "states"]
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """The resolved settings of an environment built by :func:`make_env`.
+
+    ``off_protocol`` is True when the task is not one of the 9 benchmark tasks or any setting
+    differs from the protocol; ``off_protocol_reasons`` says which.
+    """
+
+    task: str
+    obs: ObsKind
+    action_repeat: int
+    frame_stack: int
+    image_height: int
+    image_width: int
+    camera_id: int
+    off_protocol_reasons: tuple[str, ...] = field(default=())
+
+    @property
+    def off_protocol(self) -> bool:
+        """Whether results of this env can be compared with the protocol's."""
+        return bool(self.off_protocol_reasons)
+
+
+def _positive_int(value: object, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{what} must be a positive int, got {value!r}")
+    if value < 1:
+        raise ValueError(f"{what} must be >= 1, got {value}")
+    return value
+
+
+def _split_task(task: str) -> tuple[str, str]:
+    if not isinstance(task, str):
+        raise ValueError(f"task must be a 'domain-task' string, got {task!r}")
+    known = list(TASKS) + [t for t in suite_task_names() if t not in TASKS]
+    if task not in known:
+        close = difflib.get_close_matches(task, known, n=3, cutoff=0.5)
+        hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
+        raise ValueError(
+            f"unknown task {task!r}; {hint}The benchmark tasks are: {', '.join(TASKS)}; "
+            "any other dm_control suite task ('domain-task') runs off-protocol."
+        )
+    domain, name = task.split("-", 1)
+    return domain, name
+
+
+def resolve_env_settings(
+    task: str,
+    *,
+    obs: ObsKind = "pixels",
+    action_repeat: int | None = None,
+    frame_stack: int | None = None,
+    image_size: int | tuple[int, int] | None = None,
+    camera_id: int | None = None,
+) -> EnvSettings:
+    """Validate the arguments of :func:`make_env` and fill in the protocol's settings.
+
+    Raises:
+        ValueError: an unknown task or obs kind, an invalid override, a pixel setting for a state
+            env, or an off-protocol task without an explicit ``action_repeat``.
+    """
+    domain, _ = _split_task(task)
+    if obs not in ("pixels", "states"):
+        raise ValueError(f"obs must be 'pixels' or 'states', got {obs!r}")
+    reasons = []
+    spec = TASKS.get(task)
+    if spec is None:
+        reasons.append(f"task {task} is not a benchmark task")
+        if action_repeat is None:
+            raise ValueError(
+                f"{task} is not one of the 9 benchmark tasks, so it has no protocol action repeat; "
+                "pass action_repeat=N explicitly"
+            )
+    if obs == "states":
+        given = {"frame_stack": frame_stack, "image_size": image_size, "camera_id": camera_id}
+        extra = [name for name, value in given.items() if value is not None]
+        if extra:
+            raise ValueError(f"{', '.join(extra)} apply to pixel observations only, not to states")
+    protocol_ar = spec.action_repeat if spec else None
+    ar = _positive_int(action_repeat, "action_repeat") if action_repeat is not None else protocol_ar
+    assert ar is not None
+    if spec is not None and ar != spec.action_repeat:
+        reasons.append(f"action_repeat {ar} != protocol {spec.action_repeat}")
+
+    default_stack = int(WRAPPER_SETTINGS["frame_stack"])
+    stack = _positive_int(frame_stack, "frame_stack") if frame_stack is not None else default_stack
+    if obs == "pixels" and stack != default_stack:
+        reasons.append(f"frame_stack {stack} != protocol {default_stack}")
+
+    default_hw = (int(WRAPPER_SETTINGS["image_height"]), int(WRAPPER_SETTINGS["image_width"]))
+    if image_size is None:
+        hw = default_hw
+    elif isinstance(image_size, int) and not isinstance(image_size, bool):
+        hw = (_positive_int(image_size, "image_size"), image_size)
+    elif isinstance(image_size, tuple) and len(image_size) == 2:
+        hw = (
+            _positive_int(image_size[0], "image height"),
+            _positive_int(image_size[1], "image width"),
+        )
+    else:
+        raise ValueError(f"image_size must be an int or an (height, width) tuple, got {image_size!r}")
+    if obs == "pixels" and hw != default_hw:
+        reasons.append(f"image size {hw} != protocol {default_hw}")
+
+    protocol_camera = default_camera_id(domain)
+    if camera_id is None:
+        camera = protocol_camera
+    elif isinstance(camera_id, bool) or not isinstance(camera_id, int) or camera_id < -1:
+        raise ValueError(f"camera_id must be an int >= -1 (-1 is the free camera), got {camera_id!r}")
+    else:
+        camera = camera_id
+    if obs == "pixels" and camera != protocol_camera:
+        reasons.append(f"camera {camera} != protocol {protocol_camera}")
+
+    return EnvSettings(task, obs, ar, stack, hw[0], hw[1], camera, tuple(reasons))
+
+
+def make_env(
+    task: str,
+    *,
+    obs: ObsKind = "pixels",
+    seed: int | None = None,
+    action_repeat: int | None = None,
+    frame_stack: int | None = None,
+    image_size: int | tuple[int, int] | None = None,
+    camera_id: int | None = None,
+) -> gym.Env:
+    """Build a protocol environment for ``task`` (``"cheetah-run"``).
+
+    Pixels: ``(9, 84, 84)`` uint8, the last 3 rendered frames, oldest first. States: the flattened
+    float32 observation in the suite's key order. Overrides change a setting and mark the env
+    off-protocol (``env.unwrapped.settings.off_protocol``). ``seed`` seeds the first reset that has
+    no seed of its own.
+
+    Example:
+        >>> env = make_env("cheetah-run", seed=0)
+        >>> env.observation_space, env.action_space
+        (Box(0, 255, (9, 84, 84), uint8), Box(-1.0, 1.0, (6,), float32))
+        >>> make_env("cheetah-run", obs="states").observation_space
+        Box(-inf, inf, (17,), float32)
+        >>> make_env("cheetah-run", action_repeat=2).unwrapped.settings.off_protocol_reasons
+        ('action_repeat 2 != protocol 4',)
+    """
+    settings = resolve_env_settings(
+        task,
+        obs=obs,
+        action_repeat=action_repeat,
+        frame_stack=frame_stack,
+        image_size=image_size,
+        camera_id=camera_id,
+    )
+    domain, name = _split_task(task)
+    # dm_control task; its time limit (1000 env steps) ends episodes as truncations.
+    base = DMControlEnv(
+        domain,
+        name,
+        seed=seed,
+        render_height=settings.image_height,
+        render_width=settings.image_width,
+        camera_id=settings.camera_id,
+    )
+    ncam = base.physics.model.ncam
+    if settings.obs == "pixels" and settings.camera_id >= ncam:
+        base.close()
+        raise ValueError(f"camera_id {settings.camera_id} does not exist: {task} has {ncam} cameras")
+    base.settings = settings
+    # Same action for action_repeat env steps, rewards summed: one agent step.
+    env: gym.Env = ActionRepeat(base, settings.action_repeat)
+    if settings.obs == "states":
+        return env
+    # Render once per agent step, after the last repeated env step: (3, H, W) uint8.
+    env = PixelObservation(env)
+    # Last frame_stack frames on the channel axis, oldest first: (3 * frame_stack, H, W).
+    return FrameStack(env, settings.frame_stack)

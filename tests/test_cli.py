@@ -1,0 +1,27 @@
+import subprocess
+import sys
+
+from pisac_bench.cli import main
+
+
+def test_tasks_prints_the_table(capsys):
+    assert main(["tasks"]) == 0
+    out = capsys.readouterr().out
+    assert "| cheetah-run | 4 | 10000 | 10000 | 4 | 2500 | 0 | 460±93 | 801±23 |" in out
+    assert "protocol 1.0" in out
+
+
+def test_env_prints_the_observation(capsys):
+    assert main(["env", "cartpole-swingup", "--agent-steps", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "(9, 84, 84) uint8" in out and "3 random agent steps = 12 env steps" in out
+
+
+def test_unknown_task_exits_nonzero():
+    result = subprocess.run(
+        [sys.executable, "-m", "pisac_bench.cli", "env", "cheetah-runn"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert "did you mean 'cheetah-run'" in result.stderr
