@@ -99,9 +99,7 @@ def test_pixel_overhead_ratio(benchmark, action):
         lambda: _pixel_step(env, action), lambda: _raw_step(raw, action), rounds=300
     )
     ratio = ours / theirs
-    benchmark.extra_info.update(
-        {"wrapper_median_s": ours, "raw_median_s": theirs, "ratio": ratio}
-    )
+    benchmark.extra_info.update({"wrapper_median_s": ours, "raw_median_s": theirs, "ratio": ratio})
     benchmark.pedantic(_pixel_step, args=(env, action), rounds=5, iterations=1)
     print(f"\npixel agent step {ours * 1e3:.2f} ms, raw {theirs * 1e3:.2f} ms, ratio {ratio:.4f}")
     assert ratio <= 1.05

@@ -1,0 +1,71 @@
+"""The agent contract: what the harness calls, and nothing else.
+
+An agent never steps environments, logs or writes files. The harness builds it as
+``AgentClass(observation_space, action_space, *, seed=..., device=..., **config)`` and then calls:
+
+- ``act(obs, explore=True|False) -> action``: one action ``(A,)`` in [-1, 1] for one observation
+  (a ``(9, 84, 84)`` uint8 stack, or a ``(D,)`` float32 state). ``explore=False`` is the
+  deterministic evaluation action.
+- ``update(batch) -> metrics``: one gradient step on a :class:`~pisac_bench.replay.Batch` of
+  ``batch_size`` windows of ``window_agent_steps`` consecutive agent steps. Metrics are a dict of
+  names (namespaced: ``loss/``, ``train/``, ``ceb/``) to floats or 0-dim tensors; the harness reads
+  tensors lazily, so an update needs no host synchronisation.
+- ``pretrain_updates(task)`` and ``pretrain_update(batch)``: optional gradient steps after the initial
+  collection (PI-SAC's CEB pre-training); the default is none.
+- ``state_dict()`` / ``load_state_dict(state)``: everything needed to resume (weights, optimizers,
+  random generators), as tensors and plain Python values (loadable with ``weights_only=True``).
+
+Class attributes tell the harness what the agent needs: ``obs_kind`` (``"pixels"`` or ``"states"``),
+``window_agent_steps`` (2 for one transition; PI-SAC 5) and ``batch_size``.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from pisac_bench.replay import Batch
+from pisac_bench.tasks import TaskSpec
+
+__all__ = ["Agent", "Metrics"]
+
+Metrics = Mapping[str, float | torch.Tensor]
+
+
+class Agent(abc.ABC):
+    """Base class of agents the harness can drive (see the module docstring)."""
+
+    #: The observations the agent takes: ``"pixels"`` (frame stacks) or ``"states"``.
+    obs_kind: ClassVar[str] = "pixels"
+    #: Consecutive agent steps per sampled window: 2 is one transition ``(s, a, r, s')``.
+    window_agent_steps: ClassVar[int] = 2
+    #: Windows per update batch.
+    batch_size: int = 256
+
+    @abc.abstractmethod
+    def act(self, obs: np.ndarray, *, explore: bool) -> np.ndarray:
+        """One action ``(A,)`` for one observation; ``explore=False`` is deterministic."""
+
+    @abc.abstractmethod
+    def update(self, batch: Batch) -> Metrics:
+        """One gradient step; returns metrics."""
+
+    def pretrain_updates(self, task: TaskSpec | None) -> int:
+        """Gradient steps of pre-training after the initial collection (default none)."""
+        return 0
+
+    def pretrain_update(self, batch: Batch) -> Metrics:
+        """One pre-training gradient step (called ``pretrain_updates(task)`` times)."""
+        return {}
+
+    @abc.abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume: weights, optimizer states, random generators."""
+
+    @abc.abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned."""

@@ -1,0 +1,213 @@
+"""Networks of the reference agents, as the PI-SAC paper's appendix and released code build them.
+
+- :class:`ConvEncoder`: 4 conv layers 3x3, 32 channels, strides 2,1,1,1, no padding
+  (84 -> 41 -> 39 -> 37 -> 35), each followed by FRN + TLU; flatten (39200) -> linear 50 -> LayerNorm.
+- :class:`Actor`: MLP 256-256 ReLU -> mean and std of a tanh-squashed Gaussian, std = exp(raw).
+- :class:`TwinCritic`: two MLPs 256-256 ReLU on [feature, action].
+- Glorot-uniform weights and zero biases everywhere, the critic's last layer included.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TypeVar
+
+import torch
+from torch import nn
+
+__all__ = [
+    "FRN",
+    "Actor",
+    "ConvEncoder",
+    "TwinCritic",
+    "frn_tlu",
+    "glorot_init_",
+    "mlp",
+    "squashed_gaussian_log_prob",
+]
+
+
+M = TypeVar("M", bound=nn.Module)
+
+
+def glorot_init_(module: M) -> M:
+    """Glorot-uniform weights and zero biases for every Linear and Conv2d in ``module``."""
+    for m in module.modules():
+        if isinstance(m, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
+            nn.init.xavier_uniform_(m.weight)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+    return module
+
+
+def frn_tlu(
+    x: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, tau: torch.Tensor, eps: float = 1e-6
+) -> torch.Tensor:
+    """Filter Response Normalization followed by a Thresholded Linear Unit.
+
+    ``y = max(gamma * x / sqrt(mean_{H,W}(x^2) + eps) + beta, tau)``, per sample and channel.
+
+    Args:
+        x: ``(B, C, H, W)``.
+        gamma, beta, tau: ``(C,)`` learnable parameters.
+        eps: fixed epsilon (the released code does not learn it).
+
+    Returns:
+        ``(B, C, H, W)``.
+    """
+    nu2 = x.pow(2).mean(dim=(2, 3), keepdim=True)
+    x = x * torch.rsqrt(nu2 + eps)
+    shape = (1, -1, 1, 1)
+    return torch.maximum(gamma.view(shape) * x + beta.view(shape), tau.view(shape))
+
+
+class FRN(nn.Module):
+    """FRN + TLU with per-channel gamma=1, beta=0, tau=0 at init."""
+
+    def __init__(self, channels: int, eps: float = 1e-6) -> None:
+        super().__init__()
+        self.gamma = nn.Parameter(torch.ones(channels))
+        self.beta = nn.Parameter(torch.zeros(channels))
+        self.tau = nn.Parameter(torch.zeros(channels))
+        self.eps = eps
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, C, H, W) -> (B, C, H, W)``."""
+        return frn_tlu(x, self.gamma, self.beta, self.tau, self.eps)
+
+
+class ConvEncoder(nn.Module):
+    """Pixels ``(B, 3 * stack, 84, 84)`` uint8 -> features ``(B, 50)``.
+
+    Pixels are divided by 255. Example:
+        >>> enc = ConvEncoder(in_channels=9)
+        >>> enc(torch.zeros(2, 9, 84, 84, dtype=torch.uint8)).shape
+        torch.Size([2, 50])
+        >>> enc.conv_output_shape((84, 84))
+        (32, 35, 35)
+    """
+
+    def __init__(
+        self,
+        in_channels: int = 9,
+        image_size: int = 84,
+        channels: int = 32,
+        feature_dim: int = 50,
+        strides: tuple[int, ...] = (2, 1, 1, 1),
+    ) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c_in = in_channels
+        for stride in strides:
+            layers += [nn.Conv2d(c_in, channels, kernel_size=3, stride=stride), FRN(channels)]
+            c_in = channels
+        self.convs = nn.Sequential(*layers)
+        c, h, w = self.conv_output_shape((image_size, image_size))
+        self.linear = nn.Linear(c * h * w, feature_dim)
+        self.norm = nn.LayerNorm(feature_dim)
+        self.feature_dim = feature_dim
+        glorot_init_(self)
+
+    def conv_output_shape(self, hw: tuple[int, int]) -> tuple[int, int, int]:
+        """``(C, H, W)`` of the conv stack's output for an input of spatial size ``hw``."""
+        h, w = hw
+        channels = 0
+        for layer in self.convs:
+            if isinstance(layer, nn.Conv2d):
+                h = (h - 3) // layer.stride[0] + 1
+                w = (w - 3) // layer.stride[1] + 1
+                channels = layer.out_channels
+        return channels, h, w
+
+    def forward_conv(self, pixels: torch.Tensor) -> torch.Tensor:
+        """``(B, C, 84, 84)`` uint8 or float in [0, 255] -> ``(B, 32, 35, 35)``."""
+        x = pixels.float() / 255.0
+        if pixels.is_contiguous(memory_format=torch.channels_last):
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.convs(x)
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        """``(B, C, 84, 84)`` -> ``(B, 50)``."""
+        h = self.forward_conv(pixels).flatten(1)
+        return self.norm(self.linear(h).float())
+
+
+def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
+    """Linear/ReLU stack, Glorot-initialised."""
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(in_dim, width), nn.ReLU()]
+        in_dim = width
+    layers.append(nn.Linear(in_dim, out_dim))
+    return glorot_init_(nn.Sequential(*layers))
+
+
+def squashed_gaussian_log_prob(
+    pre_tanh: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
+) -> torch.Tensor:
+    """Log density of ``tanh(u)`` where ``u ~ N(mean, exp(log_std)^2)``, at ``u = pre_tanh``.
+
+    Uses ``log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u))`` for stability.
+
+    Args:
+        pre_tanh, mean, log_std: ``(B, A)``.
+
+    Returns:
+        ``(B,)`` log densities (summed over the action dimensions).
+    """
+    normal = -0.5 * ((pre_tanh - mean) / log_std.exp()).pow(2) - log_std - 0.5 * math.log(2 * math.pi)
+    correction = 2.0 * (math.log(2.0) - pre_tanh - nn.functional.softplus(-2.0 * pre_tanh))
+    return (normal - correction).sum(-1)
+
+
+class Actor(nn.Module):
+    """Features ``(B, F)`` -> a tanh-squashed Gaussian over actions in [-1, 1]^A.
+
+    ``log_std_bounds=None`` is the released code (std = exp(raw), no clamp); a ``(low, high)`` pair
+    clamps the raw log std (a documented option).
+    """
+
+    def __init__(
+        self,
+        feature_dim: int,
+        action_dim: int,
+        hidden: tuple[int, ...] = (256, 256),
+        log_std_bounds: tuple[float, float] | None = None,
+    ) -> None:
+        super().__init__()
+        self.net = mlp(feature_dim, hidden, 2 * action_dim)
+        self.log_std_bounds = log_std_bounds
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, F)`` -> mean ``(B, A)`` and log std ``(B, A)`` of the pre-tanh Gaussian."""
+        mean, log_std = self.net(features).float().chunk(2, dim=-1)
+        if self.log_std_bounds is not None:
+            log_std = log_std.clamp(*self.log_std_bounds)
+        return mean, log_std
+
+    def sample(
+        self, features: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterized action ``(B, A)`` and its log probability ``(B,)``."""
+        mean, log_std = self(features)
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        pre_tanh = mean + log_std.exp() * noise
+        return torch.tanh(pre_tanh), squashed_gaussian_log_prob(pre_tanh, mean, log_std)
+
+    def deterministic(self, features: torch.Tensor) -> torch.Tensor:
+        """The evaluation action ``tanh(mean)``, ``(B, A)``."""
+        return torch.tanh(self(features)[0])
+
+
+class TwinCritic(nn.Module):
+    """Two Q networks on ``[feature, action]``: ``(B, F), (B, A) -> (B,), (B,)``."""
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256)) -> None:
+        super().__init__()
+        self.q1 = mlp(feature_dim + action_dim, hidden, 1)
+        self.q2 = mlp(feature_dim + action_dim, hidden, 1)
+
+    def forward(self, features: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both Q values, ``(B,)`` each."""
+        x = torch.cat([features, action.to(features.dtype)], dim=-1)
+        return self.q1(x).squeeze(-1).float(), self.q2(x).squeeze(-1).float()

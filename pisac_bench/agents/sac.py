@@ -1,0 +1,375 @@
+"""SAC, shared by the three reference agents, and SAC from pixels (``sac``) and states (``state-sac``).
+
+The update order is the released code's (TF-Agents SAC inside PI-SAC):
+
+1. critic step: target ``r + gamma * d * (min target Q(s', a') - alpha * log pi(a'|s'))`` with ``a'``
+   from the actor on the online features of ``s'`` and the target critics on the target encoder's;
+   loss ``0.5 * (MSE1 + MSE2)``; its gradients train the critics and the encoder;
+2. actor step on the features of ``s`` re-encoded by the updated encoder, detached, against the
+   just-updated critics;
+3. temperature step with a fresh sample of the updated actor, ``H = -dim(A) / 2``;
+4. soft update of the target critics and the target encoder, ``tau = 0.005``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+
+from pisac_bench.agents.augment import random_shift
+from pisac_bench.agents.contract import Agent, Metrics
+from pisac_bench.agents.device import autocast, resolve_device
+from pisac_bench.agents.losses import (
+    actor_loss,
+    critic_loss,
+    ema_update_,
+    sac_critic_target,
+    temperature_loss,
+)
+from pisac_bench.agents.networks import Actor, ConvEncoder, TwinCritic
+from pisac_bench.replay import Batch
+
+__all__ = ["PixelSAC", "SACConfig", "SACLearner", "StateSAC"]
+
+
+@dataclass
+class SACConfig:
+    """Hyperparameters of SAC (the released PI-SAC code's defaults)."""
+
+    gamma: float = 0.99
+    """Discount per agent step."""
+    tau: float = 0.005
+    """Soft-update rate of the target critics and target encoder, every update."""
+    lr: float = 3e-4
+    """Adam learning rate of every optimizer."""
+    batch_size: int = 256
+    """Windows per update."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layers of the actor and critic MLPs."""
+    init_log_alpha: float = 0.0
+    """Initial log temperature."""
+    target_entropy: float | None = None
+    """Temperature target; None is -dim(A)/2."""
+    log_std_bounds: tuple[float, float] | None = None
+    """Clamp of the actor's raw log std; None (the released code) is no clamp."""
+    feature_dim: int = 50
+    """Encoder output size (pixel agents)."""
+    augment: bool = True
+    """Random shift of +-4 pixels (pixel agents)."""
+    bf16: bool = False
+    """bf16 autocast of the networks' forward passes."""
+    channels_last: bool = False
+    """channels_last memory format for the conv encoder (pixel agents)."""
+
+
+def config_from_kwargs(cls: type, config: dict[str, Any]) -> Any:
+    """Build a config dataclass, with a clear error for unknown or mistyped fields."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(config) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} options {unknown}; known: {sorted(names)}")
+    for key in ("hidden", "log_std_bounds"):
+        if isinstance(config.get(key), list):
+            config = {**config, key: tuple(config[key])}
+    return cls(**config)
+
+
+class SACLearner(nn.Module):
+    """Actor, twin critics, target critics and temperature, with their optimizers.
+
+    ``encoder_params`` are trained by the critic optimizer too (the pixel agents' conv encoder).
+    """
+
+    def __init__(
+        self,
+        feature_dim: int,
+        action_dim: int,
+        cfg: SACConfig,
+        encoder_params: Iterable[nn.Parameter] = (),
+    ) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.actor = Actor(feature_dim, action_dim, cfg.hidden, cfg.log_std_bounds)
+        self.critic = TwinCritic(feature_dim, action_dim, cfg.hidden)
+        self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(cfg.init_log_alpha)))
+        self.target_entropy = (
+            -action_dim / 2.0 if cfg.target_entropy is None else float(cfg.target_entropy)
+        )
+        self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *encoder_params], lr=cfg.lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        """The temperature ``exp(log_alpha)``, detached."""
+        return self.log_alpha.detach().exp()
+
+    def critic_step(
+        self,
+        features: torch.Tensor,
+        actions: torch.Tensor,
+        rewards: torch.Tensor,
+        discounts: torch.Tensor,
+        next_features: torch.Tensor,
+        next_target_features: torch.Tensor,
+        generator: torch.Generator | None,
+    ) -> dict[str, torch.Tensor]:
+        """One critic gradient step.
+
+        Args:
+            features: ``(B, F)`` online features of ``s`` (with the encoder's graph, if any).
+            actions, rewards, discounts: ``(B, A)``, ``(B,)``, ``(B,)``.
+            next_features: ``(B, F)`` online features of ``s'`` (for the next action).
+            next_target_features: ``(B, F)`` target-encoder features of ``s'``.
+            generator: random generator of the next-action sample.
+        """
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor.sample(next_features, generator)
+            next_q1, next_q2 = self.target_critic(next_target_features, next_action)
+            target = sac_critic_target(
+                rewards, discounts, next_q1, next_q2, next_log_prob, self.alpha, self.cfg.gamma
+            )
+        q1, q2 = self.critic(features, actions)
+        loss = critic_loss(q1, q2, target)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        return {"loss/critic": loss.detach(), "train/q1": q1.detach().mean()}
+
+    def actor_and_alpha_step(
+        self, features: torch.Tensor, generator: torch.Generator | None
+    ) -> dict[str, torch.Tensor]:
+        """One actor step then one temperature step, on detached features ``(B, F)``."""
+        features = features.detach()
+        action, log_prob = self.actor.sample(features, generator)
+        q1, q2 = self.critic(features, action)
+        loss_actor = actor_loss(log_prob, q1, q2, self.alpha)
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss_actor.backward()
+        self.actor_opt.step()
+        # The critic received gradients from the actor loss; they are not applied (zeroed next step).
+        with torch.no_grad():
+            _, fresh_log_prob = self.actor.sample(features, generator)
+        loss_alpha = temperature_loss(self.log_alpha, fresh_log_prob, self.target_entropy)
+        self.alpha_opt.zero_grad(set_to_none=True)
+        loss_alpha.backward()
+        self.alpha_opt.step()
+        return {
+            "loss/actor": loss_actor.detach(),
+            "loss/alpha": loss_alpha.detach(),
+            "train/alpha": self.alpha,
+            "train/entropy": -fresh_log_prob.mean(),
+        }
+
+    def update_target_critic(self) -> None:
+        """Soft update of the target critics."""
+        ema_update_(self.target_critic, self.critic, self.cfg.tau)
+
+    def optimizer_state(self) -> dict[str, Any]:
+        """The optimizers' state dicts."""
+        return {
+            "critic_opt": self.critic_opt.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+        }
+
+    def load_optimizer_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`optimizer_state`."""
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.alpha_opt.load_state_dict(state["alpha_opt"])
+
+
+def _action_dim(action_space: spaces.Space) -> int:
+    if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+        raise ValueError(f"SAC needs a 1-d Box action space, got {action_space}")
+    if not (np.all(action_space.low == -1) and np.all(action_space.high == 1)):
+        raise ValueError(f"SAC's tanh policy needs actions in [-1, 1], got {action_space}")
+    return int(action_space.shape[0])
+
+
+class _SACAgentBase(Agent):
+    """Construction, seeding, ``act`` and state dicts shared by the reference agents."""
+
+    config_class: type = SACConfig
+    sac: SACLearner
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        seed: int = 0,
+        device: str | torch.device | None = None,
+        **config: Any,
+    ) -> None:
+        self.cfg = config_from_kwargs(self.config_class, config)
+        self.batch_size = self.cfg.batch_size
+        self.device = resolve_device(device)
+        self.action_dim = _action_dim(action_space)
+        self.observation_space = observation_space
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.num_updates = 0
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self._build(observation_space)
+        for module in self._modules().values():
+            module.to(self.device)
+
+    def _build(self, observation_space: spaces.Space) -> None:
+        raise TypeError(f"{type(self).__name__} must define _build()")
+
+    def _modules(self) -> dict[str, nn.Module]:
+        return {"sac": self.sac}
+
+    def _features(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, *, explore: bool) -> np.ndarray:
+        """One action for one observation (see :class:`Agent`)."""
+        x = torch.as_tensor(np.asarray(obs), device=self.device).unsqueeze(0)
+        with autocast(self.device, self.cfg.bf16):
+            features = self._features(x)
+            if explore:
+                action, _ = self.sac.actor.sample(features, self.generator)
+            else:
+                action = self.sac.actor.deterministic(features)
+        return action[0].float().cpu().numpy()
+
+    def state_dict(self) -> dict[str, Any]:
+        """Weights, optimizer states, the generator state and the update count."""
+        state: dict[str, Any] = {name: m.state_dict() for name, m in self._modules().items()}
+        state["optimizers"] = self._optimizer_state()
+        state["generator"] = self.generator.get_state()
+        state["num_updates"] = self.num_updates
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        for name, module in self._modules().items():
+            module.load_state_dict(state[name])
+        self._load_optimizer_state(state["optimizers"])
+        self.generator.set_state(state["generator"])
+        self.num_updates = int(state["num_updates"])
+
+    def _optimizer_state(self) -> dict[str, Any]:
+        return self.sac.optimizer_state()
+
+    def _load_optimizer_state(self, state: dict[str, Any]) -> None:
+        self.sac.load_optimizer_state(state)
+
+
+class StateSAC(_SACAgentBase):
+    """SAC from flattened states (``state-sac``): no encoder, the MLPs on the state vector."""
+
+    obs_kind = "states"
+    window_agent_steps = 2
+
+    def _build(self, observation_space: spaces.Space) -> None:
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(f"state-sac needs a 1-d Box observation space, got {observation_space}")
+        self.sac = SACLearner(int(observation_space.shape[0]), self.action_dim, self.cfg)
+
+    def _features(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.float()
+
+    def update(self, batch: Batch) -> Metrics:
+        """One SAC step on transitions ``batch.obs[:, 0] -> batch.obs[:, 1]``."""
+        obs = batch.obs.float()
+        s, s_next = obs[:, 0], obs[:, 1]
+        metrics = self.sac.critic_step(
+            s,
+            batch.actions[:, 0],
+            batch.rewards[:, 0],
+            batch.discounts[:, 0],
+            s_next,
+            s_next,
+            self.generator,
+        )
+        metrics |= self.sac.actor_and_alpha_step(s, self.generator)
+        self.sac.update_target_critic()
+        self.num_updates += 1
+        return metrics
+
+
+class PixelSAC(_SACAgentBase):
+    """SAC from pixels (``sac``, the paper's baseline): conv encoder, random-shift augmentation.
+
+    The critic's gradients train the encoder, the actor's do not; the target encoder is a soft
+    copy (``tau``) updated with the target critics.
+    """
+
+    obs_kind = "pixels"
+    window_agent_steps = 2
+
+    def _build(self, observation_space: spaces.Space) -> None:
+        shape = getattr(observation_space, "shape", None)
+        if shape is None or len(shape) != 3 or shape[1] != shape[2]:
+            raise ValueError(
+                f"{type(self).__name__} needs (C, H, H) pixel observations, got {observation_space}"
+            )
+        self.encoder = ConvEncoder(shape[0], shape[1], feature_dim=self.cfg.feature_dim)
+        if self.cfg.channels_last:
+            self.encoder = self.encoder.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
+        self.sac = SACLearner(self.cfg.feature_dim, self.action_dim, self.cfg, self.encoder.parameters())
+
+    def _modules(self) -> dict[str, nn.Module]:
+        return {"sac": self.sac, "encoder": self.encoder, "target_encoder": self.target_encoder}
+
+    def _prepare(self, pixels: torch.Tensor) -> torch.Tensor:
+        if self.cfg.channels_last:
+            pixels = pixels.contiguous(memory_format=torch.channels_last)
+        return pixels
+
+    def _features(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encoder(self._prepare(obs))
+
+    def augment_window(self, obs: torch.Tensor) -> torch.Tensor:
+        """Shift every stack of a window batch independently: ``(B, W, C, H, W)`` -> same."""
+        if not self.cfg.augment:
+            return obs
+        b, w = obs.shape[:2]
+        shifted = random_shift(obs.flatten(0, 1), pad=4, generator=self.generator)
+        return shifted.view(b, w, *obs.shape[2:])
+
+    def sac_step(self, obs: torch.Tensor, batch: Batch) -> dict[str, torch.Tensor]:
+        """Steps 1-4 of the module docstring on augmented stacks ``obs`` ``(B, W, C, H, W)``."""
+        x0, x1 = self._prepare(obs[:, 0]), self._prepare(obs[:, 1])
+        with autocast(self.device, self.cfg.bf16):
+            with torch.no_grad():
+                next_features = self.encoder(x1)
+                next_target_features = self.target_encoder(x1)
+            features = self.encoder(x0)
+            metrics = self.sac.critic_step(
+                features,
+                batch.actions[:, 0],
+                batch.rewards[:, 0],
+                batch.discounts[:, 0],
+                next_features,
+                next_target_features,
+                self.generator,
+            )
+            with torch.no_grad():
+                features = self.encoder(x0)
+            metrics |= self.sac.actor_and_alpha_step(features, self.generator)
+        self.sac.update_target_critic()
+        ema_update_(self.target_encoder, self.encoder, self.cfg.tau)
+        return metrics
+
+    def update(self, batch: Batch) -> Metrics:
+        """One SAC step on the first transition of each window."""
+        obs = self.augment_window(batch.obs[:, : self.window_agent_steps])
+        metrics = self.sac_step(obs, batch)
+        self.num_updates += 1
+        return metrics
