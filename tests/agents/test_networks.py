@@ -1,0 +1,70 @@
+"""Encoder shapes, FRN + TLU against a direct computation, initialisation."""
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+from pisac_bench.agents.networks import FRN, Actor, ConvEncoder, TwinCritic, frn_tlu
+
+
+def test_encoder_shapes():
+    encoder = ConvEncoder(in_channels=9)
+    shapes = []
+    for layer in encoder.convs:
+        if isinstance(layer, FRN):
+            layer.register_forward_hook(lambda m, i, o: shapes.append(tuple(o.shape[1:])))
+    out = encoder(torch.randint(0, 256, (2, 9, 84, 84), dtype=torch.uint8))
+    assert shapes == [(32, 41, 41), (32, 39, 39), (32, 37, 37), (32, 35, 35)]
+    assert encoder.linear.in_features == 39200 and encoder.linear.out_features == 50
+    assert out.shape == (2, 50)
+    # LayerNorm output: per-sample zero mean, unit variance (gamma 1, beta 0 at init).
+    torch.testing.assert_close(out.mean(-1), torch.zeros(2), atol=1e-5, rtol=0)
+
+
+def test_frn_tlu_against_numpy():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2, 3, 4, 5)).astype(np.float32)
+    gamma, beta, tau = (rng.normal(size=3).astype(np.float32) for _ in range(3))
+    nu2 = (x**2).mean(axis=(2, 3), keepdims=True)
+    expected = np.maximum(
+        gamma[None, :, None, None] * x / np.sqrt(nu2 + 1e-6) + beta[None, :, None, None],
+        tau[None, :, None, None],
+    )
+    got = frn_tlu(torch.from_numpy(x), *(torch.from_numpy(v) for v in (gamma, beta, tau)))
+    np.testing.assert_allclose(got.numpy(), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_frn_initial_parameters():
+    frn = FRN(32)
+    assert torch.equal(frn.gamma, torch.ones(32))
+    assert torch.equal(frn.beta, torch.zeros(32)) and torch.equal(frn.tau, torch.zeros(32))
+    assert frn.eps == 1e-6 and not isinstance(frn.eps, nn.Parameter)
+
+
+def test_glorot_uniform_weights_and_zero_biases():
+    modules = [ConvEncoder(9), Actor(50, 6), TwinCritic(50, 6)]
+    for module in modules:
+        for layer in module.modules():
+            if isinstance(layer, (nn.Linear, nn.Conv2d)):
+                fan_in = layer.weight[0].numel()
+                fan_out = layer.weight.shape[0] * layer.weight[0, 0].numel()
+                bound = math.sqrt(6 / (fan_in + fan_out))
+                assert layer.weight.abs().max() <= bound
+                assert layer.weight.abs().max() > 0.9 * bound  # uniform, not a smaller scale
+                assert torch.count_nonzero(layer.bias) == 0
+    critic = modules[2]
+    assert torch.count_nonzero(critic.q1[-1].bias) == 0
+
+
+def test_actor_is_unclamped_tanh_gaussian():
+    actor = Actor(4, 2)
+    features = torch.randn(5, 4)
+    action, log_prob = actor.sample(features)
+    assert action.shape == (5, 2) and log_prob.shape == (5,)
+    assert action.abs().max() <= 1
+    torch.testing.assert_close(actor.deterministic(features), torch.tanh(actor(features)[0]))
+    with torch.no_grad():
+        actor.net[-1].bias[2:] = 30.0  # a huge raw log std is not clamped
+    assert actor(features)[1].min() > 20
