@@ -26,7 +26,9 @@ def _record(env, buf, episodes, seed, partial_last=0):
             t += 1
             slots.append((e, t))
             for key, value in zip(
-                ("obs", "actions", "rewards", "terminated"), (obs, action, reward, terminated)
+                ("obs", "actions", "rewards", "terminated"),
+                (obs, action, reward, terminated),
+                strict=True,
             ):
                 ep[key].append(value)
             done = terminated or truncated or (e == episodes - 1 and partial_last and t == partial_last)
