@@ -1,8 +1,10 @@
 """The ``pisac-bench`` command.
 
 Subcommands:
-    tasks   print the protocol table
-    env     build a task's environment, step it, and print what it observes
+    tasks        print the protocol table
+    env          build a task's environment, step it, and print what it observes
+    agents       list the registered agents
+    check-agent  drive an agent (a name or module:Class) briefly through the contract
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from pisac_bench.errors import AgentError
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
 
 __all__ = ["main"]
@@ -66,6 +69,37 @@ def _cmd_env(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_agents(args: argparse.Namespace) -> int:
+    from pisac_bench.agents import agent_names, resolve_agent_class
+
+    for name in agent_names():
+        cls = resolve_agent_class(name)
+        where = f"{cls.__module__}:{cls.__qualname__}"
+        print(f"{name:12s} {where} ({cls.obs_kind}, window {cls.window_agent_steps} agent steps)")
+    return 0
+
+
+def _cmd_check_agent(args: argparse.Namespace) -> int:
+    from pisac_bench.agents.smoke import smoke_test_agent
+
+    report = smoke_test_agent(
+        args.agent,
+        args.task,
+        random_agent_steps=args.random_agent_steps,
+        agent_steps=args.agent_steps,
+        seed=args.seed,
+        device=args.device,
+        batch_size=args.batch_size,
+    )
+    print(
+        f"agent {report.agent} passed on {report.task}: {report.agent_steps} agent steps, "
+        f"{report.updates} updates; last metrics:"
+    )
+    for key, value in sorted(report.last_metrics.items()):
+        print(f"  {key} = {value:.6g}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pisac-bench``."""
     parser = argparse.ArgumentParser(prog="pisac-bench", description=__doc__.split("\n")[0])
@@ -78,6 +112,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--agent-steps", type=int, default=10, help="random agent steps to take")
     p.set_defaults(func=_cmd_env)
+    p = sub.add_parser("agents", help="list the registered agents")
+    p.set_defaults(func=_cmd_agents)
+    p = sub.add_parser("check-agent", help="drive an agent briefly through the contract")
+    p.add_argument("agent", help="a registered name (pisac, sac, state-sac) or package.module:Class")
+    p.add_argument("--task", default="cartpole-swingup")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default=None, help="cpu, cuda, cuda:N (default: CUDA when present)")
+    p.add_argument("--batch-size", type=int, default=32, help="windows per update (small for speed)")
+    p.add_argument("--random-agent-steps", type=int, default=20)
+    p.add_argument("--agent-steps", type=int, default=5, help="agent steps with act + update")
+    p.set_defaults(func=_cmd_check_agent)
     return parser
 
 
@@ -87,9 +132,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except ValueError as error:
+    except (ValueError, TypeError) as error:
         print(f"pisac-bench: error: {error}", file=sys.stderr)
         return 2
+    except AgentError as error:
+        print(f"pisac-bench: agent error: {error}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -11,13 +11,10 @@ import torch
 from gymnasium import spaces
 
 from pisac_bench.agents.contract import Agent
+from pisac_bench.errors import AgentError
 from pisac_bench.replay import Batch
 
 __all__ = ["AgentError", "checked_act", "checked_update", "metrics_to_floats", "validate_agent_class"]
-
-
-class AgentError(RuntimeError):
-    """An agent broke the contract: raised, returned a bad action, or a non-finite metric."""
 
 
 def _name(agent: Any) -> str:

@@ -1,0 +1,70 @@
+"""Agents written outside the package, as a user would: one that works and broken ones."""
+
+import numpy as np
+
+from pisac_bench.agents import Agent
+
+
+class RandomStateAgent(Agent):
+    """Uniform random actions; counts its updates."""
+
+    obs_kind = "states"
+    window_agent_steps = 3
+
+    def __init__(self, observation_space, action_space, *, seed=0, device=None, batch_size=8):
+        self.batch_size = batch_size
+        self.action_shape = action_space.shape
+        self.rng = np.random.default_rng(seed)
+        self.updates = 0
+        self.seen_windows = []
+
+    def act(self, obs, *, explore):
+        assert obs.shape == (5,) and obs.dtype == np.float32
+        if not explore:
+            return np.zeros(self.action_shape, dtype=np.float32)
+        return self.rng.uniform(-1, 1, self.action_shape).astype(np.float32)
+
+    def update(self, batch):
+        self.updates += 1
+        self.seen_windows.append(tuple(batch.obs.shape))
+        return {"train/updates": float(self.updates)}
+
+    def state_dict(self):
+        return {"updates": self.updates, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state):
+        self.updates = state["updates"]
+        self.rng.bit_generator.state = state["rng"]
+
+
+class WrongShapeAgent(RandomStateAgent):
+    def act(self, obs, *, explore):
+        return np.zeros(3, dtype=np.float32)
+
+
+class NaNActionAgent(RandomStateAgent):
+    def act(self, obs, *, explore):
+        return np.full(self.action_shape, np.nan, dtype=np.float32)
+
+
+class RaisingAgent(RandomStateAgent):
+    def update(self, batch):
+        raise KeyError("no such tensor 'next_obs'")
+
+
+class NaNLossAgent(RandomStateAgent):
+    def update(self, batch):
+        return {"loss/critic": float("nan")}
+
+
+class MissingMethods:
+    def act(self, obs, *, explore):
+        return obs
+
+
+class Abstract(Agent):
+    def act(self, obs, *, explore):
+        return obs
+
+
+not_a_class = 42

@@ -1,0 +1,99 @@
+"""Agents written outside the package, loaded by module:Class and driven through the contract."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pisac_bench.agents import AgentError, resolve_agent_class
+from pisac_bench.agents.smoke import smoke_test_agent
+from pisac_bench.cli import main
+
+M = "tests.agents.custom_agents"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_module_class_agent_is_driven_through_the_contract():
+    report = smoke_test_agent(
+        f"{M}:RandomStateAgent", "cartpole-swingup", random_agent_steps=10, agent_steps=4
+    )
+    assert report.updates == 4 and report.last_metrics == {"train/updates": 4.0}
+    cls = resolve_agent_class(f"{M}:RandomStateAgent")
+    assert cls.window_agent_steps == 3
+
+
+@pytest.mark.parametrize(
+    ("cls", "message"),
+    [
+        ("WrongShapeAgent", r"action of shape \(3,\); the task's actions are \(1,\)"),
+        ("NaNActionAgent", "non-finite action"),
+        ("RaisingAgent", "update raised KeyError: \"no such tensor 'next_obs'\""),
+        ("NaNLossAgent", "non-finite metrics {'loss/critic': nan}"),
+    ],
+)
+def test_broken_agents_get_clear_errors(cls, message):
+    with pytest.raises(AgentError, match=message):
+        smoke_test_agent(f"{M}:{cls}", random_agent_steps=10, agent_steps=2)
+
+
+@pytest.mark.parametrize(
+    ("name", "error", "message"),
+    [
+        ("tests.agents.no_such_module:Agent", ValueError, "cannot import module"),
+        (f"{M}:NoSuchClass", ValueError, "has no attribute 'NoSuchClass'"),
+        (f"{M}:not_a_class", TypeError, "is not a class"),
+        (f"{M}:MissingMethods", TypeError, "lacks update, state_dict, load_state_dict"),
+        (f"{M}:Abstract", TypeError, "leaves abstract methods"),
+        ("pi-sac", ValueError, "did you mean 'pisac'"),
+        (":Foo", ValueError, "must be 'package.module:Class'"),
+    ],
+)
+def test_bad_agent_names(name, error, message):
+    with pytest.raises(error, match=message):
+        resolve_agent_class(name)
+
+
+def test_cli_check_agent_exit_codes(capsys):
+    assert main(["check-agent", f"{M}:RandomStateAgent", "--random-agent-steps", "10"]) == 0
+    assert "passed on cartpole-swingup" in capsys.readouterr().out
+    assert main(["check-agent", f"{M}:NaNActionAgent", "--random-agent-steps", "10"]) == 3
+    assert "non-finite action" in capsys.readouterr().err
+    assert main(["check-agent", "nonsense"]) == 2
+
+
+def test_documented_example_agent_runs():
+    """The example in docs/agents.md, run exactly as the docs say."""
+    env = {"PYTHONPATH": str(ROOT / "docs" / "examples")}
+    command = [
+        sys.executable,
+        "-m",
+        "pisac_bench.cli",
+        "check-agent",
+        "ddpg_agent:DDPGAgent",
+        "--task",
+        "cartpole-swingup",
+    ]
+    result = subprocess.run(
+        command, capture_output=True, text=True, cwd=ROOT, env={**_base_env(), **env}
+    )
+    assert result.returncode == 0, result.stderr
+    assert "agent ddpg_agent:DDPGAgent passed" in result.stdout
+    assert "loss/critic" in result.stdout
+
+
+def _base_env():
+    import os
+
+    return dict(os.environ)
+
+
+@pytest.mark.parametrize("name", ["state-sac", "sac", "pisac"])
+def test_reference_agents_pass_the_smoke_test(name):
+    report = smoke_test_agent(
+        name, "cartpole-swingup", random_agent_steps=12, agent_steps=2, batch_size=8
+    )
+    assert report.updates == 2
+    assert "loss/critic" in report.last_metrics
+    if name == "pisac":
+        assert "ceb/I_YZ_y0_nats" in report.last_metrics
