@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
+import sys
 
 import torch
 
-__all__ = ["autocast", "resolve_device"]
+__all__ = ["autocast", "resolve_device", "tune_cpu_allocator"]
 
 
 def resolve_device(device: str | torch.device | None = None) -> torch.device:
@@ -28,3 +31,32 @@ def autocast(device: torch.device, bf16: bool) -> contextlib.AbstractContextMana
     if not bf16:
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def tune_cpu_allocator(threshold_bytes: int = 1 << 30) -> bool:
+    """Keep glibc from returning large freed blocks to the OS (Linux only; process-wide).
+
+    Activations of the conv encoder at batch 256 are tens of MB each; by default glibc serves them
+    with fresh ``mmap`` pages that the kernel zero-fills on every update. Raising the mmap and trim
+    thresholds lets freed blocks be reused: on this project's 2-core CPU machine, an encoder
+    forward at batch 256 went from 0.48 s to 0.19 s (see benchmarks/README.md). The same effect can
+    be had without code by exporting ``MALLOC_MMAP_THRESHOLD_`` and ``MALLOC_TRIM_THRESHOLD_``
+    before starting Python. Returns whether the settings were applied.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    ok_mmap = mallopt(_M_MMAP_THRESHOLD, threshold_bytes)
+    ok_trim = mallopt(_M_TRIM_THRESHOLD, threshold_bytes)
+    return bool(ok_mmap and ok_trim)

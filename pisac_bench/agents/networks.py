@@ -61,8 +61,41 @@ def frn_tlu(
     return torch.maximum(gamma.view(shape) * x + beta.view(shape), tau.view(shape))
 
 
+class _FRNTLUFunction(torch.autograd.Function):
+    """:func:`frn_tlu` with a hand-written backward: fewer passes over the activations.
+
+    Saved for backward: the normalized input, the inverse RMS and the TLU mask, instead of every
+    intermediate autograd would keep. Checked against :func:`frn_tlu` with ``gradcheck``.
+    """
+
+    @staticmethod
+    def forward(ctx, x, gamma, beta, tau, eps):  # type: ignore[override]
+        shape = (1, -1, 1, 1)
+        inv_rms = torch.rsqrt(x.square().mean(dim=(2, 3), keepdim=True) + eps)
+        x_hat = x * inv_rms
+        y = torch.addcmul(beta.view(shape).to(x.dtype), x_hat, gamma.view(shape).to(x.dtype))
+        tau_b = tau.view(shape).to(x.dtype)
+        mask = y > tau_b
+        ctx.save_for_backward(x_hat, inv_rms, mask, gamma)
+        return torch.where(mask, y, tau_b)
+
+    @staticmethod
+    def backward(ctx, grad_out):  # type: ignore[override]
+        x_hat, inv_rms, mask, gamma = ctx.saved_tensors
+        grad_y = grad_out * mask
+        dims, acc = (0, 2, 3), torch.promote_types(grad_y.dtype, torch.float32)
+        grad_tau = (grad_out - grad_y).sum(dim=dims, dtype=acc)
+        grad_beta = grad_y.sum(dim=dims, dtype=acc)
+        grad_gamma = (grad_y * x_hat).sum(dim=dims, dtype=acc)
+        grad_x_hat = grad_y * gamma.view(1, -1, 1, 1).to(grad_y.dtype)
+        projection = (grad_x_hat * x_hat).mean(dim=(2, 3), keepdim=True)
+        grad_x = inv_rms * (grad_x_hat - x_hat * projection)
+        cast = gamma.dtype
+        return grad_x, grad_gamma.to(cast), grad_beta.to(cast), grad_tau.to(cast), None
+
+
 class FRN(nn.Module):
-    """FRN + TLU with per-channel gamma=1, beta=0, tau=0 at init."""
+    """FRN + TLU with per-channel gamma=1, beta=0, tau=0 at init (see :func:`frn_tlu`)."""
 
     def __init__(self, channels: int, eps: float = 1e-6) -> None:
         super().__init__()
@@ -73,7 +106,7 @@ class FRN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, C, H, W) -> (B, C, H, W)``."""
-        return frn_tlu(x, self.gamma, self.beta, self.tau, self.eps)
+        return _FRNTLUFunction.apply(x, self.gamma, self.beta, self.tau, self.eps)
 
 
 class ConvEncoder(nn.Module):

@@ -68,3 +68,21 @@ def test_actor_is_unclamped_tanh_gaussian():
     with torch.no_grad():
         actor.net[-1].bias[2:] = 30.0  # a huge raw log std is not clamped
     assert actor(features)[1].min() > 20
+
+
+def test_frn_module_gradients_equal_the_pure_function():
+    """The hand-written backward of FRN against autograd through frn_tlu (float64 gradcheck)."""
+    from pisac_bench.agents.networks import _FRNTLUFunction
+
+    torch.manual_seed(0)
+    x = torch.randn(2, 3, 5, 4, dtype=torch.float64, requires_grad=True)
+    params = [torch.randn(3, dtype=torch.float64, requires_grad=True) for _ in range(3)]
+    assert torch.autograd.gradcheck(lambda *a: _FRNTLUFunction.apply(*a, 1e-6), (x, *params))
+    out_fn = _FRNTLUFunction.apply(x, *params, 1e-6)
+    out_ref = frn_tlu(x, *params)
+    grad = torch.randn_like(out_ref)
+    got = torch.autograd.grad(out_fn, (x, *params), grad)
+    expected = torch.autograd.grad(out_ref, (x, *params), grad)
+    torch.testing.assert_close(out_fn, out_ref)
+    for g, e in zip(got, expected, strict=True):
+        torch.testing.assert_close(g, e)
