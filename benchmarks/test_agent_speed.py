@@ -44,20 +44,28 @@ def state_buffer():
     return _filled((5,), np.float32, 1, 2000)
 
 
-def _agent(name, bf16):
+PRECISIONS = {"fp32": {}, "bf16": {"bf16": True}, "bf16-cl": {"bf16": True, "channels_last": True}}
+
+
+def _agent(name, precision):
     space = STATES if name == "state-sac" else PIXELS
-    return make_agent(name, space, ACTIONS, seed=0, device="cpu", bf16=bf16)
+    options = dict(PRECISIONS[precision])
+    if name == "state-sac":
+        options.pop("channels_last", None)
+    return make_agent(name, space, ACTIONS, seed=0, device="cpu", **options)
 
 
 def _update(agent, batch):
     metrics_to_floats(agent.update(batch))
 
 
-@pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16"])
+@pytest.mark.parametrize("precision", list(PRECISIONS))
 @pytest.mark.parametrize("name", ["state-sac", "sac", "pisac"])
-def test_update_time(benchmark, name, bf16, pixel_buffer, state_buffer):
+def test_update_time(benchmark, name, precision, pixel_buffer, state_buffer):
+    if name == "state-sac" and precision == "bf16-cl":
+        pytest.skip("no conv encoder")
     benchmark.group = f"update-{name}"
-    agent = _agent(name, bf16)
+    agent = _agent(name, precision)
     buf = state_buffer if name == "state-sac" else pixel_buffer
     batch = buf.sample(BATCH, agent.window_agent_steps)
     _update(agent, batch)  # warm-up
@@ -65,11 +73,11 @@ def test_update_time(benchmark, name, bf16, pixel_buffer, state_buffer):
     benchmark.pedantic(_update, args=(agent, batch), rounds=rounds, iterations=1)
 
 
-@pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16"])
-def test_pisac_over_sac_ratio(benchmark, bf16, pixel_buffer):
+@pytest.mark.parametrize("precision", list(PRECISIONS))
+def test_pisac_over_sac_ratio(benchmark, precision, pixel_buffer):
     """Median PI-SAC update / median SAC update, interleaved in one run."""
     benchmark.group = "ratio"
-    sac, pisac = _agent("sac", bf16), _agent("pisac", bf16)
+    sac, pisac = _agent("sac", precision), _agent("pisac", precision)
     batch = pixel_buffer.sample(BATCH, 5)
     times = {"sac": [], "pisac": []}
     for _ in range(4):
@@ -81,29 +89,24 @@ def test_pisac_over_sac_ratio(benchmark, bf16, pixel_buffer):
     benchmark.extra_info.update(
         {"sac_median_s": sac_s, "pisac_median_s": pisac_s, "ratio": pisac_s / sac_s}
     )
-    print(
-        f"\n{'bf16' if bf16 else 'fp32'}: sac {sac_s:.3f} s, pisac {pisac_s:.3f} s, ratio {pisac_s / sac_s:.2f}"
-    )
+    print(f"\n{precision}: sac {sac_s:.3f} s, pisac {pisac_s:.3f} s, ratio {pisac_s / sac_s:.2f}")
     benchmark.pedantic(_update, args=(sac, batch), rounds=1, iterations=1)
 
 
+@pytest.mark.parametrize("precision", ["bf16", "bf16-cl"])
 @pytest.mark.parametrize("name", ["sac", "pisac"])
-def test_bf16_losses_against_fp32(benchmark, name, pixel_buffer):
-    """Relative difference of the first update's losses, bf16 vs fp32, from the same weights."""
+def test_bf16_losses_against_fp32(benchmark, name, precision, pixel_buffer):
+    """The first update's losses in bf16 and fp32 from the same weights and batch."""
     benchmark.group = "bf16-tolerance"
     batch = pixel_buffer.sample(BATCH, 5)
-    fp32 = metrics_to_floats(_agent(name, False).update(batch))
-    bf16 = metrics_to_floats(_agent(name, True).update(batch))
-    rel = {
-        k: abs(bf16[k] - fp32[k]) / max(abs(fp32[k]), 1e-8)
-        for k in fp32
-        if k.startswith(("loss/", "ceb/"))
-    }
-    benchmark.extra_info.update({f"rel_diff/{k}": v for k, v in rel.items()})
-    print(
-        f"\n{name} bf16 vs fp32 relative loss differences: "
-        + ", ".join(f"{k} {v:.2e}" for k, v in rel.items())
-    )
+    fp32 = metrics_to_floats(_agent(name, "fp32").update(batch))
+    bf16 = metrics_to_floats(_agent(name, precision).update(batch))
+    keys = [k for k in fp32 if k.startswith(("loss/", "ceb/"))]
+    diff = {k: abs(bf16[k] - fp32[k]) for k in keys}
+    benchmark.extra_info.update({f"abs_diff/{k}": v for k, v in diff.items()})
+    benchmark.extra_info.update({f"fp32/{k}": fp32[k] for k in keys})
+    rows = ", ".join(f"{k} {fp32[k]:.4g} ({diff[k]:.1e})" for k in keys)
+    print(f"\n{name} {precision}: fp32 value (|{precision} - fp32|): {rows}")
     benchmark.pedantic(lambda: None, rounds=1, iterations=1)
 
 

@@ -19,7 +19,7 @@ frames can live in a memory-mapped file.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -248,6 +248,45 @@ class ReplayBuffer:
         frames, actions, rewards, discounts = (move(a) for a in arrays)
         obs = frames if self.frame_stack == 1 else stacks_from_frames(frames, self.frame_stack)
         return Batch(obs, actions, rewards, discounts)
+
+    # ------------------------------------------------------------------------- checkpoints
+    def state_arrays(self) -> dict[str, Any]:
+        """Everything but the frames, for a checkpoint: small arrays, counters, the sampler state."""
+        return {
+            "actions": self._actions.copy(),
+            "rewards": self._rewards.copy(),
+            "discounts": self._discounts.copy(),
+            "has_action": self._has_action.copy(),
+            "episode_start": self._episode_start.copy(),
+            "next": self._next,
+            "current_start": self._current_start,
+            "rng": self._rng.bit_generator.state,
+        }
+
+    @property
+    def frames(self) -> np.ndarray:
+        """The frame store ``(capacity, *frame_shape)`` (a memmap when ``memmap_path`` was given)."""
+        return self._frames
+
+    def load_state(self, arrays: dict[str, Any], frames: np.ndarray) -> None:
+        """Restore :meth:`state_arrays` and the frames; shapes must match this buffer's."""
+        if frames.shape != self._frames.shape or frames.dtype != self._frames.dtype:
+            raise ValueError(
+                f"checkpoint frames are {frames.shape} {frames.dtype}, the buffer holds "
+                f"{self._frames.shape} {self._frames.dtype}"
+            )
+        for name in ("actions", "rewards", "discounts", "has_action", "episode_start"):
+            target = getattr(self, f"_{name}")
+            source = np.asarray(arrays[name])
+            if source.shape != target.shape:
+                raise ValueError(
+                    f"checkpoint replay array {name} is {source.shape}, expected {target.shape}"
+                )
+            target[...] = source
+        self._frames[...] = frames
+        self._next = int(arrays["next"])
+        self._current_start = int(arrays["current_start"])
+        self._rng.bit_generator.state = arrays["rng"]
 
     # ------------------------------------------------------------------------- bookkeeping
     def nbytes_per_slot(self) -> float:

@@ -73,25 +73,27 @@ class _FRNTLUFunction(torch.autograd.Function):
         shape = (1, -1, 1, 1)
         inv_rms = torch.rsqrt(x.square().mean(dim=(2, 3), keepdim=True) + eps)
         x_hat = x * inv_rms
-        y = torch.addcmul(beta.view(shape).to(x.dtype), x_hat, gamma.view(shape).to(x.dtype))
         tau_b = tau.view(shape).to(x.dtype)
-        mask = y > tau_b
-        ctx.save_for_backward(x_hat, inv_rms, mask, gamma)
-        return torch.where(mask, y, tau_b)
+        out = torch.addcmul(beta.view(shape).to(x.dtype), x_hat, gamma.view(shape).to(x.dtype))
+        out = torch.maximum(out, tau_b)
+        ctx.save_for_backward(x_hat, inv_rms, out, gamma, tau)
+        return out
 
     @staticmethod
     def backward(ctx, grad_out):  # type: ignore[override]
-        x_hat, inv_rms, mask, gamma = ctx.saved_tensors
-        grad_y = grad_out * mask
-        dims, acc = (0, 2, 3), torch.promote_types(grad_y.dtype, torch.float32)
-        grad_tau = (grad_out - grad_y).sum(dim=dims, dtype=acc)
-        grad_beta = grad_y.sum(dim=dims, dtype=acc)
-        grad_gamma = (grad_y * x_hat).sum(dim=dims, dtype=acc)
-        grad_x_hat = grad_y * gamma.view(1, -1, 1, 1).to(grad_y.dtype)
+        x_hat, inv_rms, out, gamma, tau = ctx.saved_tensors
+        shape = (1, -1, 1, 1)
+        # out > tau exactly where y = gamma * x_hat + beta > tau (elsewhere out == tau).
+        grad_y = grad_out * (out > tau.view(shape).to(out.dtype))
+        dims, cast = (0, 2, 3), gamma.dtype
+        # Reductions over bf16 accumulate in float32 inside torch; only the (C,) results are cast.
+        grad_tau = (grad_out.sum(dim=dims) - grad_y.sum(dim=dims)).to(cast)
+        grad_beta = grad_y.sum(dim=dims).to(cast)
+        grad_gamma = (grad_y * x_hat).sum(dim=dims).to(cast)
+        grad_x_hat = grad_y * gamma.view(shape).to(grad_y.dtype)
         projection = (grad_x_hat * x_hat).mean(dim=(2, 3), keepdim=True)
         grad_x = inv_rms * (grad_x_hat - x_hat * projection)
-        cast = gamma.dtype
-        return grad_x, grad_gamma.to(cast), grad_beta.to(cast), grad_tau.to(cast), None
+        return grad_x, grad_gamma, grad_beta, grad_tau, None
 
 
 class FRN(nn.Module):

@@ -37,9 +37,8 @@ def test_ceb_pretraining_raises_the_predictive_information_bound():
         for _ in range(CEB_UPDATES)
     ]
     start, end = np.mean(bounds[:20]), np.mean(bounds[-20:])
-    print(
-        f"I(Y;Z) bound: first 20 steps {start:.3f} nats, last 20 {end:.3f} nats (log K = {np.log(BATCH):.3f})"
-    )
+    log_k = np.log(BATCH)
+    print(f"I(Y;Z) bound: first 20 steps {start:.3f} nats, last 20 {end:.3f} nats (log K = {log_k:.3f})")
     assert start < -1.0
     assert end > 0.5
     assert end - start > 3.0

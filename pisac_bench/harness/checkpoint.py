@@ -1,0 +1,131 @@
+"""Checkpoints: everything a killed run needs to continue as if it had not stopped.
+
+A checkpoint is a directory ``checkpoint/`` in the run record with
+    state.pt       agent state dict, loop counters, random generator states, replay bookkeeping
+                   (tensors and plain values only: loaded with ``torch.load(weights_only=True)``)
+    frames.npy     the replay buffer's frame store
+    manifest.json  size and sha256 of both files, written last
+
+It is written into ``checkpoint.tmp/`` and swapped in by renames, so a kill at any moment leaves
+either the previous or the new checkpoint whole. Checkpoints are taken at episode ends, where the
+training env's state is its task's random state alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pisac_bench.harness.records import atomic_write_json
+
+__all__ = ["CheckpointError", "load_checkpoint", "save_checkpoint"]
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing a file, truncated, corrupt, or of another run."""
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 22), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _to_tensors(value: Any) -> Any:
+    """numpy arrays -> tensors, recursively, so that ``weights_only`` loading accepts them."""
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, dict):
+        return {k: _to_tensors(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_to_tensors(v) for v in value)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def save_checkpoint(directory: Path, state: dict[str, Any], frames: np.ndarray) -> None:
+    """Write a checkpoint to ``directory`` atomically (see the module docstring)."""
+    tmp = directory.with_name(directory.name + ".tmp")
+    old = directory.with_name(directory.name + ".old")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    torch.save(_to_tensors(state), tmp / "state.pt")
+    if isinstance(frames, np.memmap):
+        frames.flush()
+    np.save(tmp / "frames.npy", np.asarray(frames))
+    manifest = {
+        name: {"bytes": (tmp / name).stat().st_size, "sha256": _sha256(tmp / name)}
+        for name in ("state.pt", "frames.npy")
+    }
+    atomic_write_json(tmp / "manifest.json", manifest)
+    if directory.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        directory.rename(old)
+    tmp.rename(directory)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _checkpoint_to_load(directory: Path) -> Path | None:
+    if (directory / "manifest.json").exists():
+        return directory
+    old = directory.with_name(directory.name + ".old")  # killed between the two renames
+    if (old / "manifest.json").exists():
+        return old
+    return None
+
+
+def has_checkpoint(directory: Path) -> bool:
+    """Whether a complete checkpoint (or the previous one, after a kill mid-swap) is there."""
+    return _checkpoint_to_load(directory) is not None
+
+
+def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
+    """The state dict and frames of the checkpoint, verified against its manifest.
+
+    Raises:
+        CheckpointError: a file is missing, of the wrong size or hash, or unreadable.
+    """
+    source = _checkpoint_to_load(directory)
+    if source is None:
+        raise CheckpointError(f"no complete checkpoint in {directory} (manifest.json missing)")
+    hint = (
+        f"delete {source} to restart the run from scratch, or the whole run directory "
+        f"{directory.parent} to discard it"
+    )
+    try:
+        manifest = json.loads((source / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise CheckpointError(
+            f"checkpoint manifest {source / 'manifest.json'} is unreadable ({error}); {hint}"
+        ) from error
+    for name in ("state.pt", "frames.npy"):
+        path = source / name
+        if not path.exists():
+            raise CheckpointError(f"checkpoint file {path} is missing; {hint}")
+        expected = manifest.get(name, {})
+        size = path.stat().st_size
+        if size != expected.get("bytes"):
+            raise CheckpointError(
+                f"checkpoint file {path} is truncated or altered ({size} bytes, manifest says {expected.get('bytes')}); {hint}"
+            )
+        if _sha256(path) != expected.get("sha256"):
+            raise CheckpointError(
+                f"checkpoint file {path} is corrupt (sha256 differs from the manifest); {hint}"
+            )
+    try:
+        state = torch.load(source / "state.pt", map_location="cpu", weights_only=True)
+        frames = np.load(source / "frames.npy", allow_pickle=False)
+    except Exception as error:
+        raise CheckpointError(
+            f"checkpoint in {source} cannot be read ({type(error).__name__}: {error}); {hint}"
+        ) from error
+    return state, frames

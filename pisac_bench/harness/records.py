@@ -1,0 +1,163 @@
+"""The run record: one directory per run, every file written atomically (temp file + rename).
+
+Files:
+    config.json    the resolved run config, protocol version and hash, package versions, device
+    evals.json     per evaluation point: env_steps, agent_steps, the 10 episode returns, their mean
+    metrics.jsonl  training metrics (means over windows of updates), one JSON object per line
+    summary.json   status (running / finished / failed), reason, progress, milestone scores
+    checkpoint/    the latest checkpoint (see :mod:`pisac_bench.harness.checkpoint`)
+
+Status values: ``running`` (also a run that was killed: resume it), ``finished``, ``failed``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "RunRecord",
+    "RunRecordError",
+    "atomic_write_json",
+    "atomic_write_text",
+    "read_json",
+]
+
+STATUSES = ("running", "finished", "failed")
+
+
+class RunRecordError(ValueError):
+    """A run directory is unusable for what was asked (another run's, unreadable, ...)."""
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that readers see the old or the new file, never a part."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _finite_or_none(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    return value
+
+
+def atomic_write_json(path: Path, data: Any) -> None:
+    """Atomically write ``data`` as indented JSON (non-finite floats become null)."""
+    atomic_write_text(path, json.dumps(_finite_or_none(data), indent=1, sort_keys=False) + "\n")
+
+
+def read_json(path: Path) -> Any:
+    """Read a JSON file, with a :class:`RunRecordError` that names the file if it is broken."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise
+    except (OSError, json.JSONDecodeError) as error:
+        raise RunRecordError(
+            f"{path} is not readable JSON ({error}); the run record is damaged"
+        ) from error
+
+
+class RunRecord:
+    """Reads and writes the files of one run directory."""
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self.dir = Path(run_dir)
+
+    # Paths.
+    @property
+    def config_path(self) -> Path:
+        """``config.json``."""
+        return self.dir / "config.json"
+
+    @property
+    def evals_path(self) -> Path:
+        """``evals.json``."""
+        return self.dir / "evals.json"
+
+    @property
+    def metrics_path(self) -> Path:
+        """``metrics.jsonl``."""
+        return self.dir / "metrics.jsonl"
+
+    @property
+    def summary_path(self) -> Path:
+        """``summary.json``."""
+        return self.dir / "summary.json"
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        """``checkpoint/``."""
+        return self.dir / "checkpoint"
+
+    def exists(self) -> bool:
+        """Whether the directory holds a run (has a config)."""
+        return self.config_path.exists()
+
+    # Reading.
+    def config(self) -> dict[str, Any]:
+        """The saved config."""
+        return read_json(self.config_path)
+
+    def evals(self) -> list[dict[str, Any]]:
+        """The evaluations so far (empty if none)."""
+        return read_json(self.evals_path) if self.evals_path.exists() else []
+
+    def summary(self) -> dict[str, Any]:
+        """The summary (``{"status": "running"}`` if none yet)."""
+        return read_json(self.summary_path) if self.summary_path.exists() else {"status": "running"}
+
+    def status(self) -> str:
+        """``running``, ``finished`` or ``failed``."""
+        return str(self.summary().get("status", "running"))
+
+    def metrics(self) -> list[dict[str, Any]]:
+        """The training metrics lines."""
+        if not self.metrics_path.exists():
+            return []
+        lines = self.metrics_path.read_text(encoding="utf-8").splitlines()
+        return [json.loads(line) for line in lines if line.strip()]
+
+    # Writing.
+    def write_config(self, config: dict[str, Any]) -> None:
+        """Write ``config.json``."""
+        atomic_write_json(self.config_path, config)
+
+    def write_evals(self, evals: list[dict[str, Any]]) -> None:
+        """Rewrite ``evals.json``."""
+        atomic_write_json(self.evals_path, evals)
+
+    def write_metrics(self, lines: list[dict[str, Any]]) -> None:
+        """Rewrite ``metrics.jsonl`` with ``lines``."""
+        text = "".join(json.dumps(_finite_or_none(line)) + "\n" for line in lines)
+        atomic_write_text(self.metrics_path, text)
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        """Rewrite ``summary.json`` (``status`` must be one of :data:`STATUSES`)."""
+        if summary.get("status") not in STATUSES:
+            raise ValueError(f"status must be one of {STATUSES}, got {summary.get('status')!r}")
+        atomic_write_json(self.summary_path, {**summary, "updated_unix_s": time.time()})
+
+    def mark_failed(self, reason: str) -> None:
+        """Set the status to failed with ``reason``, keeping the rest of the summary."""
+        summary = self.summary() if self.summary_path.exists() else {}
+        self.write_summary({**summary, "status": "failed", "reason": reason})
