@@ -34,7 +34,6 @@ from torch import nn
 from pisac_bench.agents.augment import random_shift
 from pisac_bench.agents.ceb import CEBHead, Decoder
 from pisac_bench.agents.contract import Metrics
-from pisac_bench.agents.device import autocast
 from pisac_bench.agents.losses import catgen, ceb_loss, ceb_residual, ema_update_
 from pisac_bench.agents.sac import PixelSAC, SACConfig
 from pisac_bench.replay import Batch
@@ -126,21 +125,19 @@ class PISAC(PixelSAC):
     def ceb_step(self, obs: torch.Tensor, batch: Batch) -> dict[str, torch.Tensor]:
         """One CEB gradient step on augmented stacks ``obs`` ``(B, 5, C, H, W)``, then the EMA."""
         cfg, n = self.cfg, PREDICT_AGENT_STEPS
-        x0 = self._prepare(obs[:, 0])
+        x0 = obs[:, 0]
         if cfg.mvsp:
-            y0 = self._prepare(random_shift(batch.obs[:, 0], pad=4, generator=self.generator))
+            y0 = random_shift(batch.obs[:, 0], pad=4, generator=self.generator)
         else:
-            y0 = self._prepare(obs[:, n])
-        y1 = self._prepare(obs[:, n + 1])
+            y0 = obs[:, n]
         a0 = batch.actions[:, :n].flatten(1)
         r0, r1 = batch.rewards[:, :n], batch.rewards[:, 1 : n + 1]
-        with autocast(self.device, cfg.bf16):
-            forward_mean = self.forward_head(self.encoder(x0), a0)
-            with torch.no_grad():
-                by0 = self.backward_encoder(y0)
-                by1 = None if cfg.mvsp else self.backward_encoder(y1)
-            backward_mean0 = self.backward_head(by0, r0)
-            backward_mean1 = None if by1 is None else self.backward_head(by1, r1)
+        forward_mean = self.forward_head(self.encode(self.encoder, x0), a0)
+        with torch.no_grad():
+            by0 = self.encode(self.backward_encoder, y0)
+            by1 = None if cfg.mvsp else self.encode(self.backward_encoder, obs[:, n + 1])
+        backward_mean0 = self.backward_head(by0, r0)
+        backward_mean1 = None if by1 is None else self.backward_head(by1, r1)
         noise = torch.randn(forward_mean.shape, generator=self.generator, device=self.device)
         z = forward_mean + noise
         residual0 = ceb_residual(z, forward_mean, backward_mean0)
@@ -150,8 +147,7 @@ class PISAC(PixelSAC):
             residual1 = ceb_residual(z, forward_mean, backward_mean1)
         metrics: dict[str, torch.Tensor] = {}
         if self.decoder is not None:
-            with autocast(self.device, cfg.bf16):
-                pixels, rewards = self.decoder(z)
+            pixels, rewards = self.decoder(z)
             target_pixels = y0.float() / 255.0
             prediction_term = -0.5 * (pixels - target_pixels).pow(2).flatten(1).sum(1)
             prediction_term = prediction_term - 0.5 * (rewards - r0).pow(2).sum(1)

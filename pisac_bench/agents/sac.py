@@ -65,7 +65,7 @@ class SACConfig:
     augment: bool = True
     """Random shift of +-4 pixels (pixel agents)."""
     bf16: bool = False
-    """bf16 autocast of the networks' forward passes."""
+    """bf16 autocast of the conv encoder (pixel agents); the MLPs stay float32."""
     channels_last: bool = False
     """channels_last memory format for the conv encoder (pixel agents)."""
 
@@ -238,12 +238,11 @@ class _SACAgentBase(Agent):
     def act(self, obs: np.ndarray, *, explore: bool) -> np.ndarray:
         """One action for one observation (see :class:`Agent`)."""
         x = torch.as_tensor(np.asarray(obs), device=self.device).unsqueeze(0)
-        with autocast(self.device, self.cfg.bf16):
-            features = self._features(x)
-            if explore:
-                action, _ = self.sac.actor.sample(features, self.generator)
-            else:
-                action = self.sac.actor.deterministic(features)
+        features = self._features(x)
+        if explore:
+            action, _ = self.sac.actor.sample(features, self.generator)
+        else:
+            action = self.sac.actor.deterministic(features)
         return action[0].float().cpu().numpy()
 
     def state_dict(self) -> dict[str, Any]:
@@ -332,8 +331,17 @@ class PixelSAC(_SACAgentBase):
             pixels = pixels.contiguous(memory_format=torch.channels_last)
         return pixels
 
+    def encode(self, encoder: nn.Module, pixels: torch.Tensor) -> torch.Tensor:
+        """Features ``(B, F)`` float32 of stacks ``(B, C, H, W)``.
+
+        bf16 autocast (``bf16=True``) covers the conv encoder only: the MLPs, losses and the tanh
+        squashing stay in float32, where bf16 rounding would move the actor's log probabilities.
+        """
+        with autocast(self.device, self.cfg.bf16):
+            return encoder(self._prepare(pixels)).float()
+
     def _features(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encoder(self._prepare(obs))
+        return self.encode(self.encoder, obs)
 
     def augment_window(self, obs: torch.Tensor) -> torch.Tensor:
         """Shift every stack of a window batch independently: ``(B, W, C, H, W)`` -> same."""
@@ -345,24 +353,23 @@ class PixelSAC(_SACAgentBase):
 
     def sac_step(self, obs: torch.Tensor, batch: Batch) -> dict[str, torch.Tensor]:
         """Steps 1-4 of the module docstring on augmented stacks ``obs`` ``(B, W, C, H, W)``."""
-        x0, x1 = self._prepare(obs[:, 0]), self._prepare(obs[:, 1])
-        with autocast(self.device, self.cfg.bf16):
-            with torch.no_grad():
-                next_features = self.encoder(x1)
-                next_target_features = self.target_encoder(x1)
-            features = self.encoder(x0)
-            metrics = self.sac.critic_step(
-                features,
-                batch.actions[:, 0],
-                batch.rewards[:, 0],
-                batch.discounts[:, 0],
-                next_features,
-                next_target_features,
-                self.generator,
-            )
-            with torch.no_grad():
-                features = self.encoder(x0)
-            metrics |= self.sac.actor_and_alpha_step(features, self.generator)
+        x0, x1 = obs[:, 0], obs[:, 1]
+        with torch.no_grad():
+            next_features = self.encode(self.encoder, x1)
+            next_target_features = self.encode(self.target_encoder, x1)
+        features = self.encode(self.encoder, x0)
+        metrics = self.sac.critic_step(
+            features,
+            batch.actions[:, 0],
+            batch.rewards[:, 0],
+            batch.discounts[:, 0],
+            next_features,
+            next_target_features,
+            self.generator,
+        )
+        with torch.no_grad():
+            features = self.encode(self.encoder, x0)
+        metrics |= self.sac.actor_and_alpha_step(features, self.generator)
         self.sac.update_target_critic()
         ema_update_(self.target_encoder, self.encoder, self.cfg.tau)
         return metrics

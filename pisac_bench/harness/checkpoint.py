@@ -40,7 +40,7 @@ def _sha256(path: Path) -> str:
 
 
 def _to_tensors(value: Any) -> Any:
-    """numpy arrays -> tensors, recursively, so that ``weights_only`` loading accepts them."""
+    """Convert numpy arrays to tensors, recursively, so that ``weights_only`` loading accepts them."""
     if isinstance(value, np.ndarray):
         return torch.from_numpy(np.ascontiguousarray(value))
     if isinstance(value, dict):
@@ -115,7 +115,8 @@ def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
         size = path.stat().st_size
         if size != expected.get("bytes"):
             raise CheckpointError(
-                f"checkpoint file {path} is truncated or altered ({size} bytes, manifest says {expected.get('bytes')}); {hint}"
+                f"checkpoint file {path} is truncated or altered ({size} bytes, manifest says "
+                f"{expected.get('bytes')}); {hint}"
             )
         if _sha256(path) != expected.get("sha256"):
             raise CheckpointError(

@@ -1,0 +1,190 @@
+"""The run config: what to train, on which task, for how long, and how to evaluate it.
+
+Everything not given comes from the protocol table (:mod:`pisac_bench.tasks`). A setting that
+differs from the protocol marks the run off-protocol, with the reasons in its record; such runs are
+never mixed with protocol runs in a leaderboard.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+from pisac_bench.tasks import TASKS, WRAPPER_SETTINGS, TaskSpec
+
+__all__ = ["ResolvedRun", "RunConfig", "parse_env_steps", "resolve_run"]
+
+#: Replay capacity of the protocol, in slots (about agent steps).
+REPLAY_CAPACITY = 100_000
+
+
+def parse_env_steps(text: str | int) -> int:
+    """``"100k"`` -> 100000, ``"1.5m"`` -> 1500000, ``"2500"`` -> 2500.
+
+    Example:
+        >>> parse_env_steps("500k")
+        500000
+    """
+    if isinstance(text, int):
+        return text
+    value = str(text).strip().lower().replace("_", "")
+    scale = {"k": 1_000, "m": 1_000_000}.get(value[-1:], 1)
+    number = value[:-1] if scale > 1 else value
+    try:
+        steps = float(number) * scale
+    except ValueError:
+        raise ValueError(f"cannot read {text!r} as env steps; write e.g. 100k, 500k or 2500") from None
+    if steps != int(steps) or steps < 1:
+        raise ValueError(f"env steps must be a positive whole number, got {text!r}")
+    return int(steps)
+
+
+#: RunConfig fields that do not change a run's results (the budget may also grow on resume).
+NOT_IDENTITY = (
+    "budget_env_steps",
+    "device",
+    "eval_workers",
+    "tensorboard",
+    "video_env_steps",
+    "checkpoint_every_env_steps",
+    "metrics_every_updates",
+)
+
+
+@dataclass
+class RunConfig:
+    """One training run. Fields left ``None`` take the protocol's value for the task."""
+
+    agent: str
+    """A registered agent name (pisac, sac, state-sac) or package.module:Class."""
+    task: str
+    """A benchmark task (cheetah-run) or another dm_control suite task (off-protocol)."""
+    seed: int = 0
+    """The run seed; the train/eval/agent seed streams derive from it (pisac_bench.seeding)."""
+    budget_env_steps: int = 100_000
+    """Env steps to train for (initial collection included)."""
+    device: str | None = None
+    """cpu, cuda, cuda:N; None picks CUDA when present."""
+    agent_config: dict[str, Any] = field(default_factory=dict)
+    """Keyword options for the agent's constructor (e.g. {"bf16": true})."""
+    env_overrides: dict[str, Any] = field(default_factory=dict)
+    """make_env overrides (action_repeat, frame_stack, image_size, camera_id): off-protocol."""
+    initial_collect_agent_steps: int | None = None
+    """Random-policy agent steps before training (protocol: the task's)."""
+    updates_per_agent_step: int | None = None
+    """Gradient steps per agent step after the collection (protocol: the task's)."""
+    eval_every_env_steps: int | None = None
+    """Evaluation interval (protocol: the task's)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation (protocol: 10)."""
+    eval_workers: int | None = None
+    """Evaluation worker processes; None: one per core (up to the episodes) for pixels, 0 for states."""
+    checkpoint_every_env_steps: int = 10_000
+    """A checkpoint at the first episode end after every this many env steps, and at the end."""
+    metrics_every_updates: int = 100
+    """Training metrics are averaged and written (and checked for NaN) every this many updates."""
+    replay_capacity: int = REPLAY_CAPACITY
+    """Replay buffer slots (protocol: 100k)."""
+    tensorboard: bool = False
+    """Also log metrics and evaluations to run_dir/tensorboard (needs the tensorboard package)."""
+    video_env_steps: tuple[int, ...] = ()
+    """Evaluation points (env steps) at which to record one episode as MP4 (needs opencv)."""
+
+    def identity(self) -> dict[str, Any]:
+        """What must match for a run directory to be this run's (the budget may grow)."""
+        data = dataclasses.asdict(self)
+        for key in NOT_IDENTITY:
+            data.pop(key)
+        return data
+
+
+@dataclass(frozen=True)
+class ResolvedRun:
+    """A config with every protocol value filled in."""
+
+    config: RunConfig
+    spec: TaskSpec | None
+    obs_kind: str
+    action_repeat: int
+    initial_collect_agent_steps: int
+    updates_per_agent_step: int
+    eval_every_env_steps: int
+    eval_workers: int
+    off_protocol_reasons: tuple[str, ...]
+
+
+def _positive(value: Any, name: str, allow_zero: bool = False) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < (0 if allow_zero else 1):
+        bound = ">= 0" if allow_zero else ">= 1"
+        raise ValueError(f"{name} must be an int {bound}, got {value!r}")
+    return value
+
+
+def resolve_run(
+    config: RunConfig, obs_kind: str, env_off_protocol: tuple[str, ...], action_repeat: int
+) -> ResolvedRun:
+    """Fill the protocol's values into ``config`` and collect the off-protocol reasons.
+
+    ``obs_kind`` is the agent's, ``env_off_protocol`` and ``action_repeat`` those of the env
+    ``make_env`` built for it.
+    """
+    spec = TASKS.get(config.task)
+    reasons = list(env_off_protocol)
+    _positive(config.budget_env_steps, "budget_env_steps")
+    _positive(config.eval_episodes, "eval_episodes")
+    _positive(config.checkpoint_every_env_steps, "checkpoint_every_env_steps")
+    _positive(config.metrics_every_updates, "metrics_every_updates")
+    _positive(config.replay_capacity, "replay_capacity")
+
+    def pick(value: int | None, protocol: int | None, name: str, allow_zero: bool) -> int:
+        if value is None:
+            if protocol is None:
+                raise ValueError(f"{config.task} is not a benchmark task: give {name} explicitly")
+            return protocol
+        _positive(value, name, allow_zero)
+        if protocol is not None and value != protocol:
+            reasons.append(f"{name} {value} != protocol {protocol}")
+        return value
+
+    collect = pick(
+        config.initial_collect_agent_steps,
+        spec.initial_collect_agent_steps if spec else None,
+        "initial_collect_agent_steps",
+        True,
+    )
+    updates = pick(
+        config.updates_per_agent_step,
+        spec.updates_per_agent_step if spec else None,
+        "updates_per_agent_step",
+        True,
+    )
+    every = pick(
+        config.eval_every_env_steps,
+        spec.eval_every_env_steps if spec else None,
+        "eval_every_env_steps",
+        False,
+    )
+    if config.eval_episodes != WRAPPER_SETTINGS["eval_episodes"]:
+        reasons.append(
+            f"eval_episodes {config.eval_episodes} != protocol {WRAPPER_SETTINGS['eval_episodes']}"
+        )
+    if config.replay_capacity != REPLAY_CAPACITY:
+        reasons.append(f"replay_capacity {config.replay_capacity} != protocol {REPLAY_CAPACITY}")
+    if config.eval_workers is None:
+        cores = os.cpu_count() or 1
+        workers = min(cores, config.eval_episodes) if obs_kind == "pixels" and cores > 1 else 0
+    else:
+        workers = _positive(config.eval_workers, "eval_workers", allow_zero=True)
+    return ResolvedRun(
+        config=config,
+        spec=spec,
+        obs_kind=obs_kind,
+        action_repeat=action_repeat,
+        initial_collect_agent_steps=collect,
+        updates_per_agent_step=updates,
+        eval_every_env_steps=every,
+        eval_workers=workers,
+        off_protocol_reasons=tuple(reasons),
+    )

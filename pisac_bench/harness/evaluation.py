@@ -1,0 +1,163 @@
+"""Evaluation: N episodes of the deterministic policy, each reset with its own seed.
+
+Episodes run sequentially in this process, or in parallel in worker processes that each hold one
+environment (started with ``forkserver`` or ``spawn``, never ``fork``: dm_control rendering under EGL
+or OSMesa hangs in forked children). The agent stays in this process; workers only step and render,
+in lock step, so several frames render at once. Each episode's seed fixes its initial state and the
+policy is deterministic, so parallel and sequential evaluation give the same returns.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["EnvSpec", "EvalWorkerPool", "evaluate_sequential", "worker_context"]
+
+#: ``(task, obs_kind, overrides)``: what ``make_env`` needs to build an evaluation env.
+EnvSpec = tuple[str, str, dict[str, Any]]
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def _make(spec: EnvSpec) -> Any:
+    from pisac_bench.wrappers import make_env
+
+    task, obs_kind, overrides = spec
+    if obs_kind not in ("pixels", "states"):
+        raise ValueError(f"obs kind must be 'pixels' or 'states', got {obs_kind!r}")
+    return make_env(task, obs=obs_kind, **overrides)  # type: ignore[arg-type]
+
+
+def run_episode(env: Any, policy: Policy, seed: int) -> float:
+    """The return of one episode from ``reset(seed=seed)``."""
+    obs, _ = env.reset(seed=seed)
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        total += float(reward)
+        done = terminated or truncated
+    return total
+
+
+def evaluate_sequential(env: Any, policy: Policy, seeds: Sequence[int]) -> list[float]:
+    """Returns of one episode per seed, in order, in this process."""
+    return [run_episode(env, policy, seed) for seed in seeds]
+
+
+def worker_context() -> Any:
+    """``forkserver`` where available (Linux), else ``spawn``; never ``fork``."""
+    methods = mp.get_all_start_methods()
+    return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+def _worker(conn: Any, spec: EnvSpec) -> None:
+    try:
+        env = _make(spec)
+    except Exception:
+        conn.send(("error", traceback.format_exc()))
+        return
+    conn.send(("ready", None))
+    while True:
+        command, payload = conn.recv()
+        try:
+            if command == "reset":
+                obs, _ = env.reset(seed=payload)
+                conn.send(("ok", obs))
+            elif command == "step":
+                obs, reward, terminated, truncated, _ = env.step(payload)
+                conn.send(("ok", (obs, float(reward), bool(terminated or truncated))))
+            elif command == "close":
+                env.close()
+                conn.send(("ok", None))
+                return
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+
+
+class EvalWorkerPool:
+    """Worker processes that each hold one evaluation env; episodes run in lock step.
+
+    Example:
+        >>> pool = EvalWorkerPool(("cartpole-swingup", "states", {}), workers=2)
+        >>> returns = pool.evaluate(lambda obs: np.zeros(1, np.float32), seeds=[1, 2])
+        >>> pool.close()
+        >>> len(returns)
+        2
+    """
+
+    def __init__(self, spec: EnvSpec, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        ctx = worker_context()
+        self._conns, self._procs = [], []
+        for _ in range(workers):
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(child, spec), daemon=True)
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        for conn in self._conns:
+            self._receive(conn)
+
+    @staticmethod
+    def _receive(conn: Any) -> Any:
+        try:
+            status, payload = conn.recv()
+        except EOFError:
+            raise RuntimeError("an evaluation worker died (see its output above)") from None
+        if status == "error":
+            raise RuntimeError(f"evaluation environment error in a worker:\n{payload}")
+        return payload
+
+    @property
+    def workers(self) -> int:
+        """Number of worker processes."""
+        return len(self._conns)
+
+    def evaluate(self, policy: Policy, seeds: Sequence[int]) -> list[float]:
+        """Returns of one episode per seed (in the order of ``seeds``)."""
+        returns: list[float] = [0.0] * len(seeds)
+        for first in range(0, len(seeds), self.workers):
+            wave = list(range(first, min(first + self.workers, len(seeds))))
+            conns = self._conns[: len(wave)]
+            for conn, index in zip(conns, wave, strict=True):
+                conn.send(("reset", int(seeds[index])))
+            obs = {index: self._receive(conn) for conn, index in zip(conns, wave, strict=True)}
+            active = dict(zip(wave, conns, strict=True))
+            while active:
+                for index, conn in active.items():
+                    conn.send(("step", policy(obs[index])))
+                finished = []
+                for index, conn in active.items():
+                    obs[index], reward, done = self._receive(conn)
+                    returns[index] += reward
+                    if done:
+                        finished.append(index)
+                for index in finished:
+                    del active[index]
+        return returns
+
+    def close(self) -> None:
+        """Stop the workers."""
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+                conn.recv()
+            except (OSError, EOFError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.kill()
+        self._conns, self._procs = [], []
+
+    def __enter__(self) -> EvalWorkerPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
