@@ -5,16 +5,27 @@ Subcommands:
     env          build a task's environment, step it, and print what it observes
     agents       list the registered agents
     check-agent  drive an agent (a name or module:Class) briefly through the contract
+    train        train and evaluate one run (resumes a killed run from its checkpoint)
+    sweep        agents x tasks x seeds, locally (a process pool) or on a Ray cluster
+    report       milestone scores and learning curves of run records
+
+Exit status: 0 done, 1 a run failed (reason in its summary.json), 2 bad input, 3 agent error.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pisac_bench.errors import AgentError
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
+
+if TYPE_CHECKING:
+    from pisac_bench.harness.config import RunConfig
 
 __all__ = ["main"]
 
@@ -100,6 +111,136 @@ def _cmd_check_agent(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_value(text: str) -> object:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def _key_values(pairs: Sequence[str], what: str) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{what} entries are key=value (e.g. bf16=true), got {pair!r}")
+        out[key.replace("-", "_")] = _parse_value(value)
+    return out
+
+
+def _run_config(args: argparse.Namespace, agent: str, task: str, seed: int) -> RunConfig:
+    from pisac_bench.harness.config import RunConfig, parse_env_steps
+
+    overrides = {}
+    if args.action_repeat is not None:
+        overrides["action_repeat"] = args.action_repeat
+    return RunConfig(
+        agent=agent,
+        task=task,
+        seed=seed,
+        budget_env_steps=parse_env_steps(args.env_steps),
+        device=args.device,
+        agent_config=_key_values(args.agent_config, "--agent-config"),
+        env_overrides=overrides,
+        initial_collect_agent_steps=args.initial_collect_agent_steps,
+        updates_per_agent_step=args.updates_per_agent_step,
+        eval_every_env_steps=args.eval_every_env_steps,
+        eval_episodes=args.eval_episodes,
+        eval_workers=args.eval_workers,
+        checkpoint_every_env_steps=args.checkpoint_every_env_steps,
+        tensorboard=args.tensorboard,
+    )
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.sweep import default_run_dir
+    from pisac_bench.harness.train import TrainingFailed, train
+
+    config = _run_config(args, args.agent, args.task, args.seed)
+    run_dir = args.run_dir or default_run_dir(args.root, args.agent, args.task, args.seed)
+    try:
+        summary = train(
+            config, run_dir, progress=None if args.progress == "auto" else args.progress == "on"
+        )
+    except TrainingFailed as error:
+        print(f"pisac-bench: run {run_dir} failed: {error}", file=sys.stderr)
+        return 1
+    scores = ", ".join(f"{int(k) // 1000}k env steps: {v:.1f}" for k, v in summary["milestones"].items())
+    print(
+        f"run {run_dir}: {summary['status']} at {summary['env_steps']} env steps; last eval {summary['last_eval_mean_return']:.1f}"
+        + (f"; {scores}" if scores else "")
+    )
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.sweep import plan_sweep, run_sweep
+
+    template = _run_config(args, args.agents[0], args.tasks[0], args.seeds[0])
+    plan = plan_sweep(args.agents, args.tasks, args.seeds, template, args.root)
+    print(f"sweep of {len(plan)} runs under {args.root} ({args.backend} backend)")
+
+    def show(result):
+        print(
+            f"  {result.outcome:9s} {result.agent} {result.task} seed {result.seed}: {result.detail}",
+            flush=True,
+        )
+
+    results = run_sweep(
+        plan, backend=args.backend, workers=args.workers, address=args.address, on_result=show
+    )
+    failed = [r for r in results if r.outcome == "failed"]
+    print(
+        f"{len(results) - len(failed)} of {len(results)} runs done ({sum(r.outcome == 'skipped' for r in results)} skipped as finished)"
+    )
+    return 1 if failed else 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.report import format_report, load_runs, plot_learning_curves
+
+    runs = load_runs(args.runs)
+    text = format_report(runs)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.md").write_text(text + "\n")
+        for path in plot_learning_curves(runs, out):
+            print(f"learning curve: {path}")
+    return 0
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env-steps", default="100k", help="budget in env steps (100k, 500k, or a number)")
+    p.add_argument("--root", default="runs", help="directory of run records (default: runs)")
+    p.add_argument("--device", default=None, help="cpu, cuda, cuda:N (default: CUDA when present)")
+    p.add_argument(
+        "--agent-config",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="agent options, e.g. bf16=true batch_size=128",
+    )
+    p.add_argument("--action-repeat", type=int, default=None, help="override (off-protocol)")
+    p.add_argument(
+        "--initial-collect-agent-steps", type=int, default=None, help="override (off-protocol)"
+    )
+    p.add_argument("--updates-per-agent-step", type=int, default=None, help="override (off-protocol)")
+    p.add_argument("--eval-every-env-steps", type=int, default=None, help="override (off-protocol)")
+    p.add_argument(
+        "--eval-episodes", type=int, default=10, help="episodes per evaluation (protocol: 10)"
+    )
+    p.add_argument(
+        "--eval-workers",
+        type=int,
+        default=None,
+        help="evaluation processes (default: cores for pixels, 0 for states)",
+    )
+    p.add_argument("--checkpoint-every-env-steps", type=int, default=10_000)
+    p.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pisac-bench``."""
     parser = argparse.ArgumentParser(prog="pisac-bench", description=__doc__.split("\n")[0])
@@ -123,6 +264,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-agent-steps", type=int, default=20)
     p.add_argument("--agent-steps", type=int, default=5, help="agent steps with act + update")
     p.set_defaults(func=_cmd_check_agent)
+
+    p = sub.add_parser("train", help="train and evaluate one run (resumes from its checkpoint)")
+    p.add_argument("--agent", required=True, help="pisac, sac, state-sac, or package.module:Class")
+    p.add_argument("--task", required=True, help="a benchmark task, e.g. cartpole-swingup")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--run-dir", default=None, help="default: ROOT/AGENT/TASK/seed_N")
+    p.add_argument(
+        "--progress",
+        choices=["auto", "on", "off"],
+        default="auto",
+        help="progress bar (auto: when a terminal)",
+    )
+    _add_run_options(p)
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("sweep", help="agents x tasks x seeds; finished runs are skipped")
+    p.add_argument("--agents", nargs="+", required=True)
+    p.add_argument("--tasks", nargs="+", required=True)
+    p.add_argument("--seeds", nargs="+", type=int, required=True)
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--workers", type=int, default=1, help="local backend: runs in parallel")
+    p.add_argument(
+        "--address", default=None, help="ray backend: cluster address (default: start a local Ray)"
+    )
+    _add_run_options(p)
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("report", help="milestone table and learning curves of run records")
+    p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
+    p.add_argument(
+        "--out", default=None, help="write report.md and one learning-curve PNG per task here"
+    )
+    p.set_defaults(func=_cmd_report)
     return parser
 
 

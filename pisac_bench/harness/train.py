@@ -228,6 +228,7 @@ class _Run:
             )
         line = {
             "updates": self.state.updates,
+            "pretrain_updates": self.state.pretrain_updates,
             "agent_steps": self.state.agent_steps,
             "env_steps": self.state.env_steps,
             **means,
@@ -243,6 +244,10 @@ class _Run:
             self.batch_size, self.window, device=getattr(self.agent, "device", "cpu")
         )
         metrics = checked_update(self.agent, batch, pretrain=pretrain, read=False)
+        if pretrain:
+            self.state.pretrain_updates += 1
+        else:
+            self.state.updates += 1
         self.pending_metrics.append(metrics)
         if len(self.pending_metrics) >= self.config.metrics_every_updates:
             self.flush_metrics()
@@ -328,11 +333,9 @@ class _Run:
                             self.agent.pretrain_updates(self.run.spec) - self.state.pretrain_updates
                         ):
                             self.update(pretrain=True)
-                            self.state.pretrain_updates += 1
                     elif self.state.agent_steps > collect:
                         for _ in range(updates_per_step):
                             self.update(pretrain=False)
-                            self.state.updates += 1
                     if self.schedule.is_eval_point(self.state.env_steps):
                         self.evaluate()
                         rate = (self.state.agent_steps - steps_at_start) / max(

@@ -68,3 +68,36 @@ class Abstract(Agent):
 
 
 not_a_class = 42
+
+
+class CountingPretrainAgent(RandomStateAgent):
+    """Counts the harness's calls: updates, pre-training steps, and when they happened."""
+
+    window_agent_steps = 2
+
+    def __init__(self, observation_space, action_space, *, seed=0, device=None, batch_size=8):
+        super().__init__(
+            observation_space, action_space, seed=seed, device=device, batch_size=batch_size
+        )
+        self.pretrained = 0
+        self.acts = 0
+
+    def act(self, obs, *, explore):
+        self.acts += int(explore)
+        return super().act(obs, explore=explore)
+
+    def pretrain_updates(self, task):
+        return 7
+
+    def pretrain_update(self, batch):
+        assert self.updates == 0, "pre-training comes before the updates"
+        self.pretrained += 1
+        return {"ceb/steps": float(self.pretrained)}
+
+
+class NaNAfterAgent(RandomStateAgent):
+    """Acts fine, then its loss turns NaN after 20 updates."""
+
+    def update(self, batch):
+        self.updates += 1
+        return {"loss/critic": float("nan") if self.updates > 20 else 1.0}

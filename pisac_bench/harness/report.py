@@ -1,0 +1,215 @@
+"""``pisac-bench report``: milestone scores over seeds and learning curves from run records.
+
+A score at a milestone is the mean return of the evaluation at exactly that env step; over seeds
+a cell is mean ± sample standard deviation (ddof=1) and the number of seeds. Runs still running
+contribute the milestones they have reached; failed runs are left out and listed.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pisac_bench.harness.records import RunRecord
+from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
+
+__all__ = [
+    "RunData",
+    "find_runs",
+    "format_report",
+    "load_runs",
+    "milestone_rows",
+    "plot_learning_curves",
+]
+
+
+@dataclass
+class RunData:
+    """What the report needs of one run."""
+
+    path: Path
+    agent: str
+    task: str
+    seed: int
+    status: str
+    reason: str | None
+    evals: list[dict[str, Any]]
+    off_protocol: bool
+
+    def milestone(self, env_steps: int) -> float | None:
+        """Mean return of the evaluation at exactly ``env_steps``, if there is one."""
+        for entry in self.evals:
+            if entry["env_steps"] == env_steps:
+                return float(entry["mean_return"])
+        return None
+
+
+def find_runs(paths: Iterable[str | Path]) -> list[Path]:
+    """Run directories named, or found below the directories named (those with config.json)."""
+    found: list[Path] = []
+    for path in map(Path, paths):
+        if not path.exists():
+            raise ValueError(f"{path} does not exist")
+        if (path / "config.json").exists():
+            found.append(path)
+        else:
+            found.extend(
+                sorted(p.parent for p in path.rglob("config.json") if "checkpoint" not in p.parts)
+            )
+    if not found:
+        raise ValueError(
+            f"no run records (directories with config.json) under {', '.join(map(str, paths))}"
+        )
+    return found
+
+
+def load_runs(paths: Iterable[str | Path]) -> list[RunData]:
+    """Load every run record under ``paths``."""
+    runs = []
+    for path in find_runs(paths):
+        record = RunRecord(path)
+        config, summary = record.config(), record.summary()
+        cfg = config["config"]
+        runs.append(
+            RunData(
+                path=path,
+                agent=cfg["agent"],
+                task=cfg["task"],
+                seed=int(cfg["seed"]),
+                status=summary.get("status", "running"),
+                reason=summary.get("reason"),
+                evals=record.evals(),
+                off_protocol=bool(config.get("off_protocol_reasons")),
+            )
+        )
+    return runs
+
+
+def _mean_std(scores: Sequence[float]) -> tuple[float, float]:
+    values = np.asarray(scores, dtype=float)
+    std = float(values.std(ddof=1)) if values.size > 1 else float("nan")
+    return float(values.mean()), std
+
+
+def milestone_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
+    """One row per (agent, task): for each milestone the seeds' scores, mean, std, count."""
+    groups: dict[tuple[str, str], list[RunData]] = defaultdict(list)
+    for run in runs:
+        if run.status != "failed":
+            groups[(run.agent, run.task)].append(run)
+    rows = []
+    for (agent, task), members in sorted(groups.items()):
+        row: dict[str, Any] = {
+            "agent": agent,
+            "task": task,
+            "off_protocol": any(r.off_protocol for r in members),
+        }
+        for milestone in MILESTONES_ENV_STEPS:
+            scores = {r.seed: s for r in members if (s := r.milestone(milestone)) is not None}
+            cell: dict[str, Any] = {"n": len(scores), "scores": scores}
+            if scores:
+                cell["mean"], cell["std"] = _mean_std(list(scores.values()))
+            row[str(milestone)] = cell
+        spec = TASKS.get(task)
+        row["paper_pisac"] = {
+            "100000": spec.paper_pisac_100k if spec else None,
+            "500000": spec.paper_pisac_500k if spec else None,
+        }
+        rows.append(row)
+    return rows
+
+
+def _cell(cell: dict[str, Any]) -> str:
+    if not cell["n"]:
+        return "-"
+    std = "n/a" if np.isnan(cell["std"]) else f"{cell['std']:.0f}"
+    return f"{cell['mean']:.0f} ± {std} (n={cell['n']})"
+
+
+def _paper(score: tuple[float, float] | None) -> str:
+    return "-" if score is None else f"{score[0]:g} ± {score[1]:g}"
+
+
+def format_report(runs: Sequence[RunData]) -> str:
+    """The Markdown report: the milestone table, then failed runs."""
+    lines = [
+        "| agent | task | 100k env steps | 500k env steps | paper PI-SAC 100k | paper PI-SAC 500k |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in milestone_rows(runs):
+        name = row["agent"] + (" (off-protocol)" if row["off_protocol"] else "")
+        lines.append(
+            f"| {name} | {row['task']} | {_cell(row['100000'])} | {_cell(row['500000'])} | "
+            f"{_paper(row['paper_pisac']['100000'])} | {_paper(row['paper_pisac']['500000'])} |"
+        )
+    lines.append("")
+    lines.append(
+        "Scores: mean return of the 10 evaluation episodes at exactly that env step; mean ± std (ddof=1) over seeds."
+    )
+    failed = [r for r in runs if r.status == "failed"]
+    if failed:
+        lines.append("")
+        lines.append("Failed runs (left out):")
+        lines += [f"- {r.path}: {r.reason}" for r in failed]
+    return "\n".join(lines)
+
+
+def plot_learning_curves(runs: Sequence[RunData], out_dir: str | Path) -> list[Path]:
+    """One PNG per task: mean evaluation return vs env steps, mean ± std over seeds per agent."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    by_task: dict[str, dict[str, list[RunData]]] = defaultdict(lambda: defaultdict(list))
+    for run in runs:
+        if run.status != "failed" and run.evals:
+            by_task[run.task][run.agent].append(run)
+    paths = []
+    for task, agents in sorted(by_task.items()):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for agent, members in sorted(agents.items()):
+            steps = sorted({e["env_steps"] for r in members for e in r.evals})
+            curves = np.array(
+                [
+                    [r.milestone(s) if r.milestone(s) is not None else np.nan for s in steps]
+                    for r in members
+                ]
+            )
+            mean = np.nanmean(curves, axis=0)
+            ax.plot(steps, mean, label=f"{agent} ({len(members)} seeds)")
+            if len(members) > 1:
+                std = np.nanstd(curves, axis=0, ddof=1)
+                ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+        spec = TASKS.get(task)
+        if spec and spec.paper_pisac_100k:
+            ax.errorbar(
+                [100_000],
+                [spec.paper_pisac_100k[0]],
+                yerr=[spec.paper_pisac_100k[1]],
+                fmt="k*",
+                label="paper PI-SAC",
+            )
+            if spec.paper_pisac_500k:
+                ax.errorbar(
+                    [500_000], [spec.paper_pisac_500k[0]], yerr=[spec.paper_pisac_500k[1]], fmt="k*"
+                )
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("evaluation return (mean of 10 episodes)")
+        ax.set_title(task)
+        ax.set_ylim(0, 1000)
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        path = out / f"{task}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -1,0 +1,129 @@
+"""Sweeps: agents x tasks x seeds, in a local process pool (the default) or as Ray tasks.
+
+Each run has its own directory ``ROOT/<agent>/<task>/seed_<N>``; a finished run is skipped, an
+interrupted one resumes from its checkpoint, so re-running a sweep completes it.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.evaluation import worker_context
+from pisac_bench.harness.records import RunRecord
+
+__all__ = ["SweepResult", "default_run_dir", "plan_sweep", "run_sweep"]
+
+
+def agent_slug(agent: str) -> str:
+    """A directory-safe name for an agent (``pkg.mod:Class`` -> ``pkg.mod_Class``)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", agent)
+
+
+def default_run_dir(root: str | Path, agent: str, task: str, seed: int) -> Path:
+    """``ROOT/<agent>/<task>/seed_<N>``."""
+    return Path(root) / agent_slug(agent) / task / f"seed_{seed}"
+
+
+@dataclass
+class SweepResult:
+    """What happened to one run of a sweep: finished, skipped (already finished) or failed."""
+
+    agent: str
+    task: str
+    seed: int
+    run_dir: str
+    outcome: str
+    detail: str = ""
+
+
+def plan_sweep(
+    agents: Sequence[str],
+    tasks: Sequence[str],
+    seeds: Sequence[int],
+    template: RunConfig,
+    root: str | Path,
+) -> list[tuple[RunConfig, Path]]:
+    """The runs of the grid, each with its directory."""
+    plan = []
+    for agent in agents:
+        for task in tasks:
+            for seed in seeds:
+                config = dataclasses.replace(template, agent=agent, task=task, seed=seed)
+                plan.append((config, default_run_dir(root, agent, task, seed)))
+    return plan
+
+
+def _run_one(config: RunConfig, run_dir: str) -> SweepResult:
+    from pisac_bench.harness.train import TrainingFailed, train
+
+    record = RunRecord(run_dir)
+    base = (config.agent, config.task, config.seed, run_dir)
+    try:
+        was_finished = record.exists() and record.status() == "finished"
+        summary = train(config, run_dir, progress=False)
+    except TrainingFailed as error:
+        return SweepResult(*base, "failed", str(error))
+    except (ValueError, RuntimeError) as error:
+        return SweepResult(*base, "failed", f"{type(error).__name__}: {error}")
+    if was_finished and summary.get("budget_env_steps") == config.budget_env_steps:
+        return SweepResult(*base, "skipped", "already finished")
+    milestones = ", ".join(f"{k}: {v:.1f}" for k, v in summary.get("milestones", {}).items())
+    return SweepResult(*base, "finished", milestones)
+
+
+def run_sweep(
+    plan: list[tuple[RunConfig, Path]],
+    *,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    on_result: Any = None,
+) -> list[SweepResult]:
+    """Run every planned run; ``on_result(result)`` is called as each ends."""
+    results: list[SweepResult] = []
+
+    def done(result: SweepResult) -> None:
+        results.append(result)
+        if on_result is not None:
+            on_result(result)
+
+    if backend == "local":
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        if workers == 1:
+            for config, run_dir in plan:
+                done(_run_one(config, str(run_dir)))
+            return results
+        with concurrent.futures.ProcessPoolExecutor(
+            max_workers=workers, mp_context=worker_context()
+        ) as pool:
+            futures = [pool.submit(_run_one, config, str(run_dir)) for config, run_dir in plan]
+            for future in concurrent.futures.as_completed(futures):
+                done(future.result())
+        return results
+    if backend == "ray":
+        try:
+            import ray
+        except ImportError:
+            raise ValueError("the ray backend needs ray: pip install 'pisac-bench[ray]'") from None
+        started_here = not ray.is_initialized()
+        if started_here:
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        try:
+            remote = ray.remote(num_cpus=1)(_run_one)
+            pending = [remote.remote(config, str(run_dir)) for config, run_dir in plan]
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                done(ray.get(ready[0]))
+        finally:
+            if started_here:
+                ray.shutdown()
+        return results
+    raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")

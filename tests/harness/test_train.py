@@ -1,0 +1,158 @@
+"""The train loop: counts, schedule, record files, failure paths."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pisac_bench.harness.checkpoint import CheckpointError
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.records import RunRecord, RunRecordError
+from pisac_bench.harness.train import TrainingFailed, train
+
+M = "tests.agents.custom_agents"
+
+
+def _config(agent=f"{M}:CountingPretrainAgent", **kw):
+    base = dict(
+        task="cartpole-swingup",
+        seed=0,
+        budget_env_steps=4000,
+        initial_collect_agent_steps=100,
+        eval_episodes=2,
+        checkpoint_every_env_steps=2000,
+        agent_config={"batch_size": 8},
+    )
+    base.update(kw)
+    return RunConfig(agent=agent, **base)
+
+
+def test_loop_counts_schedule_and_record(tmp_path, monkeypatch):
+    seen = {}
+    from pisac_bench.harness import train as train_module
+
+    original_close = train_module._Run.close
+
+    def spy_close(self):
+        seen["agent"] = self.agent
+        original_close(self)
+
+    monkeypatch.setattr(train_module._Run, "close", spy_close)
+    summary = train(_config(), tmp_path / "run")
+    agent = seen["agent"]
+    # cartpole-swingup: action repeat 4, 2 updates per agent step, eval every 1000 env steps.
+    assert summary["status"] == "finished"
+    assert summary["env_steps"] == 4000 and summary["agent_steps"] == 1000
+    assert agent.pretrained == 7
+    assert agent.updates == summary["updates"] == (1000 - 100) * 2
+    assert agent.acts == 1000 - 100  # the collection uses random actions, not the agent
+    record = RunRecord(tmp_path / "run")
+    evals = record.evals()
+    assert [e["env_steps"] for e in evals] == [0, 1000, 2000, 3000, 4000]
+    assert [e["agent_steps"] for e in evals] == [0, 250, 500, 750, 1000]
+    assert all(len(e["returns"]) == 2 and e["mean_return"] == np.mean(e["returns"]) for e in evals)
+    assert not any(e["milestone"] for e in evals)
+    config = record.config()
+    assert config["resolved"]["action_repeat"] == 4 and config["resolved"]["updates_per_agent_step"] == 2
+    assert config["protocol"]["version"] == "1.0" and len(config["protocol"]["hash"]) == 16
+    assert "eval_episodes 2 != protocol 10" in config["off_protocol_reasons"]
+    assert config["versions"]["torch"] and config["device"] == "cpu"
+    metrics = record.metrics()
+    assert metrics[-1]["updates"] == 1800 and metrics[-1]["pretrain_updates"] == 7
+    assert (tmp_path / "run" / "checkpoint" / "manifest.json").exists()
+    # A finished run is left alone.
+    before = record.summary_path.read_text()
+    assert train(_config(), tmp_path / "run")["status"] == "finished"
+    assert record.summary_path.read_text() == before
+
+
+def test_milestone_is_marked(tmp_path):
+    config = _config(
+        budget_env_steps=100_000, eval_every_env_steps=50_000, initial_collect_agent_steps=25_000
+    )
+    summary = train(config, tmp_path / "run")
+    evals = RunRecord(tmp_path / "run").evals()
+    assert [e["env_steps"] for e in evals] == [0, 50_000, 100_000]
+    assert [e["milestone"] for e in evals] == [False, False, True]
+    assert summary["milestones"] == {"100000": evals[-1]["mean_return"]}
+
+
+@pytest.mark.parametrize(
+    ("agent", "message"),
+    [
+        ("NaNActionAgent", "non-finite action"),
+        ("WrongShapeAgent", r"action of shape \(3,\)"),
+        ("RaisingAgent", "update raised KeyError"),
+        ("NaNAfterAgent", "non-finite training metrics"),
+    ],
+)
+def test_broken_agent_fails_the_run_with_its_reason(tmp_path, agent, message):
+    run_dir = tmp_path / "run"
+    with pytest.raises(TrainingFailed, match=message):
+        train(_config(agent=f"{M}:{agent}", metrics_every_updates=10), run_dir)
+    record = RunRecord(run_dir)
+    summary = record.summary()
+    assert summary["status"] == "failed" and "agent error" in summary["reason"]
+    if agent in ("RaisingAgent", "NaNAfterAgent"):  # the others fail in the first evaluation
+        assert record.evals()[0]["env_steps"] == 0, "what was written before the failure is kept"
+    assert record.config()["identity"]["agent"] == f"{M}:{agent}"
+
+
+def test_run_dir_of_another_run_is_refused_untouched(tmp_path):
+    run_dir = tmp_path / "run"
+    train(_config(budget_env_steps=2000), run_dir)
+    files = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    with pytest.raises(
+        RunRecordError,
+        match="holds another run.*task: directory has 'cartpole-swingup', asked 'reacher-easy'",
+    ):
+        train(_config(task="reacher-easy", budget_env_steps=2000), run_dir)
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "delete"])
+def test_damaged_checkpoint_is_a_clear_error(tmp_path, damage):
+    run_dir = tmp_path / "run"
+    config = _config(budget_env_steps=4000)
+    train(dataclass_replace(config, budget_env_steps=2000), run_dir)
+    target = run_dir / "checkpoint" / ("state.pt" if damage != "delete" else "frames.npy")
+    evals_before = (run_dir / "evals.json").read_text()
+    if damage == "flip":
+        data = bytearray(target.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        target.write_bytes(bytes(data))
+    elif damage == "truncate":
+        target.write_bytes(target.read_bytes()[:100])
+    else:
+        target.unlink()
+    expected = {"flip": "corrupt", "truncate": "truncated", "delete": "missing"}[damage]
+    with pytest.raises(CheckpointError, match=expected):
+        train(config, run_dir)  # extending the finished run needs its checkpoint
+    record = RunRecord(run_dir)
+    assert record.status() == "failed" and expected in record.summary()["reason"]
+    assert (run_dir / "evals.json").read_text() == evals_before
+
+
+def dataclass_replace(config, **kw):
+    import dataclasses
+
+    return dataclasses.replace(config, **kw)
+
+
+def test_budget_can_be_extended(tmp_path):
+    run_dir = tmp_path / "run"
+    train(_config(budget_env_steps=2000), run_dir)
+    summary = train(_config(budget_env_steps=4000), run_dir)
+    assert summary["env_steps"] == 4000
+    assert [e["env_steps"] for e in RunRecord(run_dir).evals()] == [0, 1000, 2000, 3000, 4000]
+    assert json.loads((run_dir / "config.json").read_text())["config"]["budget_env_steps"] == 4000
+
+
+def test_bad_config_writes_nothing(tmp_path):
+    with pytest.raises(ValueError, match="unknown task"):
+        train(_config(task="cheetah-sprint"), tmp_path / "run")
+    with pytest.raises(ValueError, match="unknown agent"):
+        train(_config(agent="pi-sac"), tmp_path / "run")
+    with pytest.raises(ValueError, match="eval_episodes must be"):
+        train(_config(eval_episodes=0), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
