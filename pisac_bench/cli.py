@@ -149,6 +149,7 @@ def _run_config(args: argparse.Namespace, agent: str, task: str, seed: int) -> R
         eval_workers=args.eval_workers,
         checkpoint_every_env_steps=args.checkpoint_every_env_steps,
         tensorboard=args.tensorboard,
+        torch_threads=args.torch_threads,
     )
 
 
@@ -239,6 +240,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--checkpoint-every-env-steps", type=int, default=10_000)
     p.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=None,
+        help="torch threads per run (default: torch's; give concurrent runs cores / runs)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -50,6 +50,7 @@ NOT_IDENTITY = (
     "video_env_steps",
     "checkpoint_every_env_steps",
     "metrics_every_updates",
+    "torch_threads",
 )
 
 
@@ -87,6 +88,10 @@ class RunConfig:
     """Training metrics are averaged and written (and checked for NaN) every this many updates."""
     replay_capacity: int = REPLAY_CAPACITY
     """Replay buffer slots (protocol: 100k)."""
+    torch_threads: int | None = None
+    """torch intra-op threads; None keeps torch's default (one per core). Give each of several
+    concurrent runs on one machine its share (cores / runs): oversubscribed threads spin and were
+    measured 13x slower here."""
     tensorboard: bool = False
     """Also log metrics and evaluations to run_dir/tensorboard (needs the tensorboard package)."""
     video_env_steps: tuple[int, ...] = ()

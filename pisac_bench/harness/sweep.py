@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import os
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -97,6 +98,12 @@ def run_sweep(
     if backend == "local":
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
+        if workers > 1:  # share the cores: oversubscribed torch threads spin (measured 13x slower)
+            share = max(1, (os.cpu_count() or 1) // workers)
+            plan = [
+                (c if c.torch_threads else dataclasses.replace(c, torch_threads=share), d)
+                for c, d in plan
+            ]
         if workers == 1:
             for config, run_dir in plan:
                 done(_run_one(config, str(run_dir)))

@@ -73,6 +73,12 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def _torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
 def _diff(saved: dict[str, Any], wanted: dict[str, Any]) -> list[str]:
     keys = sorted(set(saved) | set(wanted))
     return [
@@ -156,6 +162,7 @@ class _Run:
             "versions": package_versions(),
             "device": str(getattr(self.agent, "device", self.config.device or "cpu")),
             "dtype": "bf16" if self.config.agent_config.get("bf16") else "fp32",
+            "torch_threads": _torch_threads(),
             "machine": {"platform": platform.platform(), "processor": platform.processor()},
         }
 
@@ -407,6 +414,10 @@ def train(config: RunConfig, run_dir: str | Path, *, progress: bool | None = Non
     if finished is not None:
         return finished
     tune_cpu_allocator()
+    if config.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(int(config.torch_threads))
     run = _Run(config, Path(run_dir), progress)
     try:
         if has_checkpoint(record.checkpoint_dir):

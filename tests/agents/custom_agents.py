@@ -13,13 +13,14 @@ class RandomStateAgent(Agent):
 
     def __init__(self, observation_space, action_space, *, seed=0, device=None, batch_size=8):
         self.batch_size = batch_size
+        self.obs_shape = observation_space.shape
         self.action_shape = action_space.shape
         self.rng = np.random.default_rng(seed)
         self.updates = 0
         self.seen_windows = []
 
     def act(self, obs, *, explore):
-        assert obs.shape == (5,) and obs.dtype == np.float32
+        assert obs.shape == self.obs_shape and obs.dtype == np.float32
         if not explore:
             return np.zeros(self.action_shape, dtype=np.float32)
         return self.rng.uniform(-1, 1, self.action_shape).astype(np.float32)

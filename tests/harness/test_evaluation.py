@@ -1,0 +1,49 @@
+"""Parallel evaluation equals sequential evaluation."""
+
+import numpy as np
+
+from pisac_bench.agents import make_agent
+from pisac_bench.harness.evaluation import EvalWorkerPool, evaluate_sequential, worker_context
+from pisac_bench.seeding import eval_episode_seed
+from pisac_bench.wrappers import make_env
+
+SPEC = ("cartpole-swingup", "pixels", {"action_repeat": 8})
+
+
+def test_parallel_equals_sequential_on_pixels():
+    env = make_env(SPEC[0], obs=SPEC[1], **SPEC[2])
+    agent = make_agent("sac", env.observation_space, env.action_space, seed=0)
+
+    def policy(obs):
+        return agent.act(obs, explore=False)
+
+    seeds = [eval_episode_seed(0, 1, k) for k in range(3)]
+    sequential = evaluate_sequential(env, policy, seeds)
+    with EvalWorkerPool(SPEC, workers=2) as pool:
+        parallel = pool.evaluate(policy, seeds)
+    assert parallel == sequential
+    assert len(set(sequential)) == 3, "different seeds, different episodes"
+
+
+def test_worker_context_is_not_fork():
+    assert worker_context().get_start_method() in ("forkserver", "spawn")
+
+
+def test_worker_env_error_is_reported():
+    import pytest
+
+    with pytest.raises(RuntimeError, match="evaluation environment error"):
+        EvalWorkerPool(("cheetah-sprint", "states", {}), workers=1)
+
+
+def test_state_parallel_equals_sequential():
+    spec = ("reacher-easy", "states", {})
+    env = make_env(spec[0], obs=spec[1])
+    weights = np.random.default_rng(0).normal(size=(env.observation_space.shape[0], 2))
+
+    def policy(obs):
+        return np.tanh(obs @ weights).astype(np.float32)
+
+    seeds = [11, 12, 13, 14]
+    with EvalWorkerPool(spec, workers=2) as pool:
+        assert pool.evaluate(policy, seeds) == evaluate_sequential(env, policy, seeds)

@@ -1,0 +1,85 @@
+"""Kill -9 at a random point, resume, and get the evaluations of an uninterrupted run."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.train import train
+
+ROOT = Path(__file__).resolve().parents[2]
+
+STATE = RunConfig(
+    agent="state-sac",
+    task="cartpole-swingup",
+    seed=3,
+    budget_env_steps=6000,
+    initial_collect_agent_steps=250,
+    eval_episodes=2,
+    eval_workers=0,
+    checkpoint_every_env_steps=1000,
+    agent_config={"batch_size": 32},
+)
+PIXELS = RunConfig(
+    agent="sac",
+    task="cartpole-swingup",
+    seed=4,
+    budget_env_steps=2000,
+    env_overrides={"action_repeat": 8},
+    initial_collect_agent_steps=50,
+    updates_per_agent_step=1,
+    eval_episodes=1,
+    eval_workers=0,
+    checkpoint_every_env_steps=1000,
+    agent_config={"batch_size": 8},
+)
+
+
+def _kill_at_random_point(config, run_dir, duration_s, rng):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    payload = json.dumps(dataclasses.asdict(config))
+    proc = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("run_train.py")), payload, str(run_dir)], env=env
+    )
+    deadline = time.time() + 120
+    while not (run_dir / "summary.json").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    delay = rng.uniform(0.1, 0.9) * duration_s
+    time.sleep(delay)
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    return delay, proc.returncode
+
+
+@pytest.mark.parametrize("config", [STATE, PIXELS], ids=["state-sac", "sac-pixels"])
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path, config):
+    start = time.time()
+    reference = train(config, tmp_path / "reference")
+    duration = time.time() - start
+    assert reference["status"] == "finished"
+    expected = RunRecord(tmp_path / "reference")
+
+    rng = np.random.default_rng(int(time.time()))
+    run_dir = tmp_path / "killed"
+    delay, returncode = _kill_at_random_point(config, run_dir, duration, rng)
+    killed = RunRecord(run_dir)
+    assert returncode == -signal.SIGKILL, "the run should have been killed mid-way; make it longer"
+    assert killed.status() == "running"
+    print(f"killed after {delay:.1f} s at {killed.summary().get('env_steps')} env steps (checkpointed)")
+    resumed = train(config, run_dir)
+    assert resumed["status"] == "finished"
+    got, want = killed.evals(), expected.evals()
+    assert [e["env_steps"] for e in got] == [e["env_steps"] for e in want]
+    for a, b in zip(got, want, strict=True):
+        assert a["returns"] == b["returns"], f"evaluation at {a['env_steps']} env steps differs"
+    assert killed.metrics() == expected.metrics()

@@ -1,0 +1,74 @@
+"""Sweeps: the local pool runs a grid; re-running skips finished runs; the Ray backend."""
+
+from pathlib import Path
+
+import pytest
+
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.sweep import plan_sweep, run_sweep
+
+AGENT = "tests.agents.custom_agents:CountingPretrainAgent"
+TEMPLATE = RunConfig(
+    agent=AGENT,
+    task="cartpole-swingup",
+    budget_env_steps=2000,
+    initial_collect_agent_steps=100,
+    eval_episodes=1,
+    agent_config={"batch_size": 8},
+)
+
+
+def _plan(root):
+    return plan_sweep([AGENT], ["cartpole-swingup", "reacher-easy"], [0, 1], TEMPLATE, root)
+
+
+def test_local_sweep_and_rerun_after_interruption(tmp_path):
+    plan = _plan(tmp_path)
+    assert len(plan) == 4
+    # An "interrupted" sweep: only the first two runs completed.
+    first = run_sweep(plan[:2], backend="local", workers=2)
+    assert sorted(r.outcome for r in first) == ["finished", "finished"]
+    results = run_sweep(plan, backend="local", workers=2)
+    outcomes = {(r.task, r.seed): r.outcome for r in results}
+    assert outcomes == {
+        ("cartpole-swingup", 0): "skipped",
+        ("cartpole-swingup", 1): "skipped",
+        ("reacher-easy", 0): "finished",
+        ("reacher-easy", 1): "finished",
+    }
+    for _, run_dir in plan:
+        assert RunRecord(run_dir).status() == "finished"
+        assert run_dir.parts[-3:-1] == (AGENT.replace(":", "_"), run_dir.parts[-2])
+
+
+def test_failed_run_is_reported_not_raised(tmp_path):
+    plan = plan_sweep(
+        ["tests.agents.custom_agents:NaNActionAgent"], ["cartpole-swingup"], [0], TEMPLATE, tmp_path
+    )
+    (result,) = run_sweep(plan)
+    assert result.outcome == "failed" and "non-finite action" in result.detail
+
+
+def test_ray_backend_runs_the_same_grid(tmp_path):
+    ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'pisac-bench[ray]')")
+    root = str(Path(__file__).resolve().parents[2])  # so Ray's workers import the test agents
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        ignore_reinit_error=True,
+        runtime_env={"env_vars": {"PYTHONPATH": root, "MUJOCO_GL": "egl"}},
+    )
+    try:
+        results = run_sweep(_plan(tmp_path), backend="ray")
+    finally:
+        ray.shutdown()
+    assert sorted(r.outcome for r in results) == ["finished"] * 4
+    again = run_sweep(_plan(tmp_path), backend="local")
+    assert sorted(r.outcome for r in again) == ["skipped"] * 4
+
+
+def test_unknown_backend(tmp_path):
+    with pytest.raises(ValueError, match="backend must be"):
+        run_sweep(_plan(tmp_path), backend="slurm")
