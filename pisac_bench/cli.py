@@ -145,6 +145,7 @@ def _run_config(args: argparse.Namespace, agent: str, task: str, seed: int) -> R
         initial_collect_agent_steps=args.initial_collect_agent_steps,
         updates_per_agent_step=args.updates_per_agent_step,
         eval_every_env_steps=args.eval_every_env_steps,
+        pretrain_updates=args.pretrain_updates,
         eval_episodes=args.eval_episodes,
         eval_workers=args.eval_workers,
         checkpoint_every_env_steps=args.checkpoint_every_env_steps,
@@ -229,6 +230,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--updates-per-agent-step", type=int, default=None, help="override (off-protocol)")
     p.add_argument("--eval-every-env-steps", type=int, default=None, help="override (off-protocol)")
+    p.add_argument(
+        "--pretrain-updates",
+        type=int,
+        default=None,
+        help="override the agent's pre-training gradient steps (off-protocol if different)",
+    )
     p.add_argument(
         "--eval-episodes", type=int, default=10, help="episodes per evaluation (protocol: 10)"
     )

@@ -78,6 +78,8 @@ class RunConfig:
     """Gradient steps per agent step after the collection (protocol: the task's)."""
     eval_every_env_steps: int | None = None
     """Evaluation interval (protocol: the task's)."""
+    pretrain_updates: int | None = None
+    """Pre-training gradient steps after the collection (protocol: what the agent asks for the task)."""
     eval_episodes: int = 10
     """Episodes per evaluation (protocol: 10)."""
     eval_workers: int | None = None
@@ -142,6 +144,8 @@ def resolve_run(
     _positive(config.checkpoint_every_env_steps, "checkpoint_every_env_steps")
     _positive(config.metrics_every_updates, "metrics_every_updates")
     _positive(config.replay_capacity, "replay_capacity")
+    if config.pretrain_updates is not None:
+        _positive(config.pretrain_updates, "pretrain_updates", allow_zero=True)
 
     def pick(value: int | None, protocol: int | None, name: str, allow_zero: bool) -> int:
         if value is None:

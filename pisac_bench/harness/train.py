@@ -123,6 +123,14 @@ class _Run:
             ) from error
         self.window = int(getattr(self.agent, "window_agent_steps", 2))
         self.batch_size = int(getattr(self.agent, "batch_size", 256))
+        asked = int(self.agent.pretrain_updates(self.run.spec))
+        if config.pretrain_updates is not None:
+            if config.pretrain_updates != asked:
+                self.run = dataclasses.replace(
+                    self.run,
+                    off_protocol_reasons=self.run.off_protocol_reasons
+                    + (f"pretrain_updates {config.pretrain_updates} != agent's {asked}",),
+                )
         self.buffer = make_replay_for(
             self.env, config.replay_capacity, seed=seeding.agent_seed(config.seed) + 1
         )
@@ -151,7 +159,7 @@ class _Run:
                 "eval_every_env_steps": run.eval_every_env_steps,
                 "eval_episodes": self.config.eval_episodes,
                 "eval_workers": run.eval_workers,
-                "pretrain_updates": self.agent.pretrain_updates(run.spec),
+                "pretrain_updates": self.pretrain_total(),
                 "batch_size": self.batch_size,
                 "window_agent_steps": self.window,
                 "milestones_env_steps": list(self.schedule.milestones_env_steps()),
@@ -221,6 +229,12 @@ class _Run:
             self.last_eval_return = self.evals[-1]["mean_return"]
 
     # ------------------------------------------------------------- pieces
+    def pretrain_total(self) -> int:
+        """Pre-training steps of this run: the config's override, else what the agent asks."""
+        if self.config.pretrain_updates is not None:
+            return int(self.config.pretrain_updates)
+        return int(self.agent.pretrain_updates(self.run.spec))
+
     def flush_metrics(self) -> None:
         if not self.pending_metrics:
             return
@@ -337,7 +351,7 @@ class _Run:
                     bar.update(int(info["env_steps"]))
                     if self.state.agent_steps == collect:
                         for _ in range(
-                            self.agent.pretrain_updates(self.run.spec) - self.state.pretrain_updates
+                            self.pretrain_total() - self.state.pretrain_updates
                         ):
                             self.update(pretrain=True)
                     elif self.state.agent_steps > collect:

@@ -27,17 +27,23 @@ def _config(agent=f"{M}:CountingPretrainAgent", **kw):
     return RunConfig(agent=agent, **base)
 
 
-def test_loop_counts_schedule_and_record(tmp_path, monkeypatch):
-    seen = {}
+@pytest.fixture
+def seen(monkeypatch):
+    """Holds the run's agent (key "agent") once the run closes."""
     from pisac_bench.harness import train as train_module
 
+    holder = {}
     original_close = train_module._Run.close
 
     def spy_close(self):
-        seen["agent"] = self.agent
+        holder["agent"] = self.agent
         original_close(self)
 
     monkeypatch.setattr(train_module._Run, "close", spy_close)
+    return holder
+
+
+def test_loop_counts_schedule_and_record(tmp_path, seen):
     summary = train(_config(), tmp_path / "run")
     agent = seen["agent"]
     # cartpole-swingup: action repeat 4, 2 updates per agent step, eval every 1000 env steps.
@@ -64,6 +70,16 @@ def test_loop_counts_schedule_and_record(tmp_path, monkeypatch):
     before = record.summary_path.read_text()
     assert train(_config(), tmp_path / "run")["status"] == "finished"
     assert record.summary_path.read_text() == before
+
+
+def test_pretrain_override_is_counted_and_marked_off_protocol(tmp_path, seen):
+    train(_config(budget_env_steps=1000, pretrain_updates=3), tmp_path / "run")
+    assert seen["agent"].pretrained == 3
+    config = RunRecord(tmp_path / "run").config()
+    assert config["resolved"]["pretrain_updates"] == 3
+    assert "pretrain_updates 3 != agent's 7" in config["off_protocol_reasons"]
+    with pytest.raises(ValueError, match="pretrain_updates must be an int >= 0"):
+        train(_config(pretrain_updates=-1), tmp_path / "other")
 
 
 def test_milestone_is_marked(tmp_path):

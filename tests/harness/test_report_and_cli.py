@@ -1,0 +1,101 @@
+"""``pisac-bench train`` and ``report`` as a user runs them."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pisac_bench.cli import main
+from pisac_bench.harness.report import format_report, load_runs, milestone_rows, plot_learning_curves
+
+ROOT = Path(__file__).resolve().parents[2]
+AGENT = "tests.agents.custom_agents:RandomStateAgent"
+FAST = [
+    "--env-steps", "100k", "--initial-collect-agent-steps", "25000", "--eval-every-env-steps", "50000",
+    "--eval-episodes", "2", "--progress", "off",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def runs_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    for seed in (0, 1):
+        assert (
+            main(
+                [
+                    "train",
+                    "--agent",
+                    AGENT,
+                    "--task",
+                    "cartpole-swingup",
+                    "--seed",
+                    str(seed),
+                    "--root",
+                    str(root),
+                    *FAST,
+                ]
+            )
+            == 0
+        )
+    return root
+
+
+def test_train_writes_the_default_run_dir(runs_root, capsys):
+    run_dir = runs_root / "tests.agents.custom_agents_RandomStateAgent" / "cartpole-swingup" / "seed_0"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "finished" and set(summary["milestones"]) == {"100000"}
+
+
+def test_report_table_and_curves(runs_root, tmp_path):
+    runs = load_runs([runs_root])
+    (row,) = milestone_rows(runs)
+    cell = row["100000"]
+    assert cell["n"] == 2 and set(cell["scores"]) == {0, 1}
+    import numpy as np
+
+    assert cell["std"] == pytest.approx(np.std(list(cell["scores"].values()), ddof=1))
+    text = format_report(runs)
+    assert "| cartpole-swingup |" in text and "816 ± 72" in text and "(n=2)" in text
+    assert "(off-protocol)" in text  # 2 evaluation episodes, not 10
+    (png,) = plot_learning_curves(runs, tmp_path)
+    assert png.name == "cartpole-swingup.png" and png.stat().st_size > 10_000
+
+
+def test_report_cli(runs_root, tmp_path, capsys):
+    assert main(["report", str(runs_root), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "paper PI-SAC 100k" in out and (tmp_path / "report.md").exists()
+    assert (tmp_path / "cartpole-swingup.png").exists()
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+
+
+def test_train_exit_codes(tmp_path):
+    def run(*args):
+        cmd = [sys.executable, "-m", "pisac_bench.cli", "train", "--root", str(tmp_path), *args]
+        return subprocess.run(
+            cmd, capture_output=True, text=True, cwd=ROOT, env={**_env(), "PYTHONPATH": str(ROOT)}
+        )
+
+    failed = run(
+        "--agent",
+        "tests.agents.custom_agents:NaNActionAgent",
+        "--task",
+        "cartpole-swingup",
+        "--eval-episodes",
+        "1",
+        "--env-steps",
+        "2000",
+    )
+    assert failed.returncode == 1 and "non-finite action" in failed.stderr
+    bad = run("--agent", "state-sac", "--task", "cheetah-runn")
+    assert bad.returncode == 2 and "did you mean 'cheetah-run'" in bad.stderr
+    bad_steps = run("--agent", "state-sac", "--task", "cheetah-run", "--env-steps", "lots")
+    assert bad_steps.returncode == 2 and "cannot read 'lots' as env steps" in bad_steps.stderr
+
+
+def _env():
+    import os
+
+    return dict(os.environ)
