@@ -150,6 +150,7 @@ def _run_config(args: argparse.Namespace, agent: str, task: str, seed: int) -> R
         eval_workers=args.eval_workers,
         checkpoint_every_env_steps=args.checkpoint_every_env_steps,
         tensorboard=args.tensorboard,
+        video_env_steps=tuple(parse_env_steps(v) for v in args.video_env_steps),
         torch_threads=args.torch_threads,
     )
 
@@ -192,24 +193,32 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         plan, backend=args.backend, workers=args.workers, address=args.address, on_result=show
     )
     failed = [r for r in results if r.outcome == "failed"]
-    print(
-        f"{len(results) - len(failed)} of {len(results)} runs done ({sum(r.outcome == 'skipped' for r in results)} skipped as finished)"
-    )
+    skipped = sum(r.outcome == "skipped" for r in results)
+    print(f"{len(results) - len(failed)} of {len(results)} runs done ({skipped} skipped as finished)")
+    finished = [r.run_dir for r in results if r.outcome != "failed"]
+    if finished and not args.no_report:
+        out = Path(args.root) / "report"
+        _write_report(finished, out)
     return 1 if failed else 0
 
 
-def _cmd_report(args: argparse.Namespace) -> int:
+def _write_report(run_paths: Sequence[str | Path], out: Path | None) -> None:
+    """Print the milestone report of ``run_paths``; with ``out``, write report.md and the curves."""
     from pisac_bench.harness.report import format_report, load_runs, plot_learning_curves
 
-    runs = load_runs(args.runs)
+    runs = load_runs(run_paths)
     text = format_report(runs)
     print(text)
-    if args.out:
-        out = Path(args.out)
+    if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.md").write_text(text + "\n")
+        print(f"report: {out / 'report.md'}")
         for path in plot_learning_curves(runs, out):
             print(f"learning curve: {path}")
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    _write_report(args.runs, Path(args.out) if args.out else None)
     return 0
 
 
@@ -247,6 +256,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--checkpoint-every-env-steps", type=int, default=10_000)
     p.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
+    p.add_argument(
+        "--video-env-steps",
+        nargs="*",
+        default=[],
+        metavar="ENV_STEPS",
+        help="evaluation points to record one episode of as MP4 (needs opencv), e.g. 100k",
+    )
     p.add_argument(
         "--torch-threads",
         type=int,
@@ -299,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", type=int, required=True)
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--workers", type=int, default=1, help="local backend: runs in parallel")
+    p.add_argument(
+        "--no-report", action="store_true", help="do not print and write ROOT/report at the end"
+    )
     p.add_argument(
         "--address", default=None, help="ray backend: cluster address (default: start a local Ray)"
     )

@@ -40,6 +40,7 @@ from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
 from pisac_bench.harness.evaluation import EvalWorkerPool, evaluate_sequential
 from pisac_bench.harness.records import RunRecord, RunRecordError
 from pisac_bench.harness.schedule import EvalSchedule
+from pisac_bench.harness.video import record_episode_video, video_path
 from pisac_bench.tasks import PROTOCOL_VERSION, protocol_hash
 
 __all__ = ["TrainingFailed", "train"]
@@ -88,6 +89,26 @@ def _diff(saved: dict[str, Any], wanted: dict[str, Any]) -> list[str]:
     ]
 
 
+def _check_video_points(points: Any, schedule: EvalSchedule) -> frozenset[int]:
+    """The env steps of the videos, each one an evaluation point of the schedule."""
+    points = tuple(int(p) for p in points)
+    wrong = [p for p in points if not schedule.is_eval_point(p)]
+    if wrong:
+        raise ValueError(
+            f"video_env_steps {wrong} are not evaluation points of this run "
+            f"(every {schedule.eval_every_env_steps} env steps up to {schedule.budget_env_steps})"
+        )
+    if points:
+        try:
+            import cv2  # noqa: F401
+        except ImportError as error:
+            raise ValueError(
+                "video_env_steps needs OpenCV: pip install opencv-python-headless "
+                "(or the [video] extra)"
+            ) from error
+    return frozenset(points)
+
+
 class _Run:
     """One run's objects and the loop over them."""
 
@@ -107,6 +128,7 @@ class _Run:
             self.run.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
         )
         self.eval_env_spec = (config.task, obs_kind, dict(config.env_overrides))
+        self.video_env_steps = _check_video_points(config.video_env_steps, self.schedule)
         try:
             self.agent = self.agent_cls(  # type: ignore[call-arg]
                 self.env.observation_space,
@@ -273,6 +295,15 @@ class _Run:
         if len(self.pending_metrics) >= self.config.metrics_every_updates:
             self.flush_metrics()
 
+    def main_eval_env(self) -> Any:
+        """The evaluation env in this process (sequential evaluation, videos)."""
+        if self.eval_env is None:
+            from pisac_bench.wrappers import make_env
+
+            task, obs_kind, overrides = self.eval_env_spec
+            self.eval_env = make_env(task, obs=obs_kind, **overrides)  # type: ignore[arg-type]
+        return self.eval_env
+
     def evaluate(self) -> None:
         seeds = [
             seeding.eval_episode_seed(self.config.seed, self.state.evals_done, k)
@@ -288,12 +319,7 @@ class _Run:
                 self.pool = EvalWorkerPool(self.eval_env_spec, self.run.eval_workers)
             returns = self.pool.evaluate(policy, seeds)
         else:
-            if self.eval_env is None:
-                from pisac_bench.wrappers import make_env
-
-                task, obs_kind, overrides = self.eval_env_spec
-                self.eval_env = make_env(task, obs=obs_kind, **overrides)  # type: ignore[arg-type]
-            returns = evaluate_sequential(self.eval_env, policy, seeds)
+            returns = evaluate_sequential(self.main_eval_env(), policy, seeds)
         env_steps = self.state.env_steps
         entry: dict[str, Any] = {
             "env_steps": env_steps,
@@ -303,6 +329,11 @@ class _Run:
             "mean_return": float(np.mean(returns)),
             "milestone": env_steps in self.schedule.milestones_env_steps(),
         }
+        if env_steps in self.video_env_steps:
+            path = video_path(self.record.dir, env_steps)
+            video_return, _ = record_episode_video(self.main_eval_env(), policy, seeds[0], path)
+            entry["video"] = str(path.relative_to(self.record.dir))
+            entry["video_return"] = video_return
         self.evals.append(entry)
         self.state.evals_done += 1
         self.last_eval_return = entry["mean_return"]

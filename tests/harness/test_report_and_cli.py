@@ -71,6 +71,19 @@ def test_report_cli(runs_root, tmp_path, capsys):
     assert main(["report", str(tmp_path / "nothing")]) == 2
 
 
+def test_sweep_cli_ends_with_the_report(tmp_path, capsys):
+    args = ["sweep", "--agents", AGENT, "--tasks", "cartpole-swingup", "--seeds", "0", "1"]
+    assert main([*args, "--root", str(tmp_path), *FAST[:-2]]) == 0
+    out = capsys.readouterr().out
+    assert "2 of 2 runs done (0 skipped as finished)" in out and "(n=2)" in out
+    assert (tmp_path / "report" / "report.md").read_text().strip() in out
+    assert (tmp_path / "report" / "cartpole-swingup.png").exists()
+    # Re-running skips both runs and reports again.
+    assert main([*args, "--root", str(tmp_path), *FAST[:-2], "--no-report"]) == 0
+    out = capsys.readouterr().out
+    assert "2 of 2 runs done (2 skipped as finished)" in out and "(n=2)" not in out
+
+
 def test_train_exit_codes(tmp_path):
     def run(*args):
         cmd = [sys.executable, "-m", "pisac_bench.cli", "train", "--root", str(tmp_path), *args]

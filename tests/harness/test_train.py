@@ -172,3 +172,38 @@ def test_bad_config_writes_nothing(tmp_path):
     with pytest.raises(ValueError, match="eval_episodes must be"):
         train(_config(eval_episodes=0), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_video_is_the_first_evaluation_episode(tmp_path):
+    cv2 = pytest.importorskip("cv2", reason="evaluation videos need opencv-python-headless")
+    train(_config(budget_env_steps=2000, video_env_steps=(2000,)), tmp_path / "run")
+    evals = RunRecord(tmp_path / "run").evals()
+    assert "video" not in evals[1] and evals[2]["video"] == "videos/eval_00002000_env_steps.mp4"
+    capture = cv2.VideoCapture(str(tmp_path / "run" / evals[2]["video"]))
+    frames = 0
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        assert frame.shape == (240, 320, 3) and frame.std() > 0
+        frames += 1
+    assert frames == 1000 // 4 + 1  # the reset, then one frame per agent step
+    # The video's episode is the evaluation's first (same seed, deterministic policy).
+    assert evals[2]["video_return"] == pytest.approx(evals[2]["returns"][0], abs=1e-9)
+
+
+def test_video_points_must_be_evaluation_points(tmp_path):
+    with pytest.raises(ValueError, match=r"video_env_steps \[1500\] are not evaluation points"):
+        train(_config(budget_env_steps=2000, video_env_steps=(1500,)), tmp_path / "run")
+
+
+def test_tensorboard_logs_evaluations(tmp_path):
+    pytest.importorskip("tensorboard", reason="TensorBoard logging needs the tensorboard package")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train(_config(budget_env_steps=1000, tensorboard=True), tmp_path / "run")
+    events = EventAccumulator(str(tmp_path / "run" / "tensorboard"))
+    events.Reload()
+    evals = RunRecord(tmp_path / "run").evals()
+    logged = [(e.step, e.value) for e in events.Scalars("eval/mean_return")]
+    assert logged == [(e["env_steps"], pytest.approx(e["mean_return"], rel=1e-6)) for e in evals]
