@@ -103,8 +103,7 @@ def _check_video_points(points: Any, schedule: EvalSchedule) -> frozenset[int]:
             import cv2  # noqa: F401
         except ImportError as error:
             raise ValueError(
-                "video_env_steps needs OpenCV: pip install opencv-python-headless "
-                "(or the [video] extra)"
+                "video_env_steps needs OpenCV: pip install opencv-python-headless (or the [video] extra)"
             ) from error
     return frozenset(points)
 
@@ -381,9 +380,7 @@ class _Run:
                     self.state.env_steps += int(info["env_steps"])
                     bar.update(int(info["env_steps"]))
                     if self.state.agent_steps == collect:
-                        for _ in range(
-                            self.pretrain_total() - self.state.pretrain_updates
-                        ):
+                        for _ in range(self.pretrain_total() - self.state.pretrain_updates):
                             self.update(pretrain=True)
                     elif self.state.agent_steps > collect:
                         for _ in range(updates_per_step):
