@@ -330,6 +330,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default=None, help="write report.md and one learning-curve PNG per task here"
     )
     p.set_defaults(func=_cmd_report)
+
+    from pisac_bench.leaderboards.cli import add_leaderboard_parser
+
+    add_leaderboard_parser(sub)
     return parser
 
 

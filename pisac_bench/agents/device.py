@@ -41,8 +41,8 @@ def tune_cpu_allocator(threshold_bytes: int = 1 << 30) -> bool:
 
     Activations of the conv encoder at batch 256 are tens of MB each; by default glibc serves them
     with fresh ``mmap`` pages that the kernel zero-fills on every update. Raising the mmap and trim
-    thresholds lets freed blocks be reused: on this project's 2-core CPU machine, an encoder
-    forward at batch 256 went from 0.48 s to 0.19 s (see benchmarks/README.md). The same effect can
+    thresholds lets freed blocks be reused (during development it more than halved an encoder
+    forward at batch 256 on this project's 2-core CPU machine). The same effect can
     be had without code by exporting ``MALLOC_MMAP_THRESHOLD_`` and ``MALLOC_TRIM_THRESHOLD_``
     before starting Python. Returns whether the settings were applied.
     """

@@ -165,6 +165,9 @@ class _Run:
         self.writer: Any = None
         self.last_eval_return = math.nan
         self.started = time.time()
+        # This session's wall time of the training agent steps (act, env step, store, updates;
+        # after the collection) and of the evaluations.
+        self.timing = {"train_agent_steps": 0, "train_wall_s": 0.0, "eval_wall_s": 0.0}
 
     # ---------------------------------------------------------------- record
     def config_record(self) -> dict[str, Any]:
@@ -212,6 +215,12 @@ class _Run:
             "milestones": milestones,
             "off_protocol": bool(self.run.off_protocol_reasons),
             "wall_s_this_session": time.time() - self.started,
+            "train_agent_steps_per_s_this_session": (
+                self.timing["train_agent_steps"] / self.timing["train_wall_s"]
+                if self.timing["train_wall_s"] > 0
+                else None
+            ),
+            "eval_wall_s_this_session": self.timing["eval_wall_s"],
         }
 
     # ------------------------------------------------------------ checkpoints
@@ -304,6 +313,13 @@ class _Run:
         return self.eval_env
 
     def evaluate(self) -> None:
+        started = time.perf_counter()
+        try:
+            self._evaluate()
+        finally:
+            self.timing["eval_wall_s"] += time.perf_counter() - started
+
+    def _evaluate(self) -> None:
         seeds = [
             seeding.eval_episode_seed(self.config.seed, self.state.evals_done, k)
             for k in range(self.config.eval_episodes)
@@ -369,6 +385,7 @@ class _Run:
                 self.buffer.add_reset(obs)
                 done = False
                 while not done and self.state.env_steps < budget:
+                    step_started = time.perf_counter()
                     if self.state.agent_steps < collect:
                         action = self.random_action()
                     else:
@@ -385,6 +402,8 @@ class _Run:
                     elif self.state.agent_steps > collect:
                         for _ in range(updates_per_step):
                             self.update(pretrain=False)
+                        self.timing["train_agent_steps"] += 1
+                        self.timing["train_wall_s"] += time.perf_counter() - step_started
                     if self.schedule.is_eval_point(self.state.env_steps):
                         self.evaluate()
                         rate = (self.state.agent_steps - steps_at_start) / max(

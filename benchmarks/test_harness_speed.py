@@ -1,0 +1,98 @@
+"""End-to-end speed of the harness on cartpole-swingup: training agent steps per second, and
+parallel over sequential evaluation.
+
+Run: ``pytest benchmarks/test_harness_speed.py -o addopts= --benchmark-only -s``.
+
+Training agent steps/s is what the run summary reports (``train_agent_steps_per_s_this_session``):
+act → env step (action repeat 4, one render for pixels) → store → the task's 2 gradient steps at batch
+256, timed over the agent steps after the random collection, evaluations excluded. Pre-training is
+switched off (``pretrain_updates=0``) so the benchmark times the steady-state loop only.
+"""
+
+import statistics
+import time
+
+import numpy as np
+import pytest
+
+from pisac_bench.agents import make_agent
+from pisac_bench.agents.checks import checked_act
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.evaluation import EvalWorkerPool, evaluate_sequential
+from pisac_bench.harness.train import train
+from pisac_bench.wrappers import make_env
+
+TASK = "cartpole-swingup"
+COLLECT_AGENT_STEPS = 300
+#: (agent, agent options, training agent steps timed)
+CASES = {
+    "state-sac": ("state-sac", {}, 1000),
+    "sac-fp32": ("sac", {}, 10),
+    "sac-bf16-cl": ("sac", {"bf16": True, "channels_last": True}, 10),
+    "pisac-fp32": ("pisac", {}, 6),
+    "pisac-bf16-cl": ("pisac", {"bf16": True, "channels_last": True}, 6),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_train_agent_steps_per_s(benchmark, case, tmp_path):
+    agent, options, agent_steps = CASES[case]
+    config = RunConfig(
+        agent=agent,
+        task=TASK,
+        seed=0,
+        budget_env_steps=(COLLECT_AGENT_STEPS + agent_steps) * 4,
+        device="cpu",
+        agent_config=options,
+        initial_collect_agent_steps=COLLECT_AGENT_STEPS,
+        pretrain_updates=0,
+        eval_every_env_steps=100_000,  # only the evaluation at 0 env steps
+        eval_episodes=1,
+        eval_workers=0,
+        checkpoint_every_env_steps=10**9,
+    )
+    summaries = []
+
+    def run():
+        summaries.append(train(config, tmp_path / f"run{len(summaries)}", progress=False))
+
+    benchmark.pedantic(run, rounds=1, iterations=1)
+    rate = summaries[0]["train_agent_steps_per_s_this_session"]
+    benchmark.extra_info["train_agent_steps_per_s"] = rate
+    benchmark.extra_info["train_env_steps_per_s"] = rate * 4
+    print(f"\n{case}: {rate:.3g} training agent steps/s = {rate * 4:.3g} env steps/s")
+
+
+def test_parallel_over_sequential_evaluation(benchmark):
+    """4 pixel episodes of a PI-SAC policy: sequential vs 2 worker processes (2 cores)."""
+    env = make_env(TASK, obs="pixels")
+    agent = make_agent("pisac", env.observation_space, env.action_space, seed=0, device="cpu")
+
+    def policy(obs):
+        return checked_act(agent, obs, explore=False, action_space=env.action_space)
+
+    seeds = [11, 12, 13, 14]
+    started = time.perf_counter()
+    sequential = evaluate_sequential(env, policy, seeds)
+    sequential_s = time.perf_counter() - started
+    pool = EvalWorkerPool((TASK, "pixels", {}), workers=2)
+    try:
+        times, results = [], []
+
+        def parallel():
+            t = time.perf_counter()
+            results.append(pool.evaluate(policy, seeds))
+            times.append(time.perf_counter() - t)
+
+        benchmark.pedantic(parallel, rounds=2, iterations=1)
+    finally:
+        pool.close()
+    assert all(np.array_equal(r, sequential) for r in results)
+    parallel_s = statistics.median(times)
+    benchmark.extra_info.update(
+        sequential_s=sequential_s, parallel_s=parallel_s, speedup=sequential_s / parallel_s
+    )
+    print(
+        f"\n4 pixel eval episodes: sequential {sequential_s:.1f} s, 2 workers {parallel_s:.1f} s "
+        f"(median of 2), speed-up {sequential_s / parallel_s:.2f}x"
+    )

@@ -1,0 +1,1 @@
+"""Leaderboards: schema, validation, building from run records, aggregates, rendering."""

@@ -1,0 +1,204 @@
+"""Measured leaderboard entries from run records, merging, and atomic writes.
+
+Only finished, on-protocol runs of this protocol that reached the milestone become entries; every
+other run is refused with its reason (:class:`BuildRefused`), and nothing is written. Runs are
+grouped by agent, agent options and task; each group gives one entry per milestone it reached.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pisac_bench.harness.records import RunRecord, atomic_write_text
+from pisac_bench.harness.report import find_runs
+from pisac_bench.leaderboards.validate import (
+    SCHEMA_VERSION,
+    LeaderboardInvalid,
+    LeaderboardProblem,
+    entry_key,
+    validate_data,
+)
+from pisac_bench.tasks import MILESTONES_ENV_STEPS, PROTOCOL_VERSION, protocol_hash
+
+__all__ = [
+    "BuildRefused",
+    "empty_leaderboard",
+    "measured_entries",
+    "merge_entries",
+    "mean_std",
+    "write_leaderboard",
+]
+
+
+class BuildRefused(ValueError):
+    """Some run records cannot become leaderboard entries; ``refused`` maps run dir -> reason."""
+
+    def __init__(self, refused: dict[str, str]) -> None:
+        self.refused = refused
+        lines = "\n".join(f"  {path}: {reason}" for path, reason in refused.items())
+        super().__init__(
+            f"{len(refused)} run records refused (nothing written):\n{lines}\n"
+            "Finish or re-run them, or pass --skip-refused to build from the others."
+        )
+
+
+def empty_leaderboard(description: str = "") -> dict[str, Any]:
+    """A leaderboard with no entries, of this package's protocol."""
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "benchmark": "pisac-bench",
+        "protocol": {"version": PROTOCOL_VERSION, "hash": protocol_hash()},
+        "description": description,
+        "sources": {},
+        "entries": [],
+    }
+
+
+def mean_std(values: list[float]) -> tuple[float, float | None]:
+    """Mean and sample std (ddof=1; None for one value) of per-seed scores."""
+    array = np.asarray(values, dtype=float)
+    return float(array.mean()), (float(array.std(ddof=1)) if array.size > 1 else None)
+
+
+def _refusal(config: dict[str, Any], summary: dict[str, Any]) -> str | None:
+    if summary.get("status") != "finished":
+        reason = summary.get("reason")
+        return f"status {summary.get('status')!r}" + (f" ({reason})" if reason else "")
+    if config.get("off_protocol_reasons"):
+        return "off-protocol: " + "; ".join(config["off_protocol_reasons"])
+    protocol = config.get("protocol", {})
+    if protocol.get("hash") != protocol_hash():
+        return (
+            f"protocol {protocol.get('version')} hash {protocol.get('hash')} is not this package's "
+            f"{PROTOCOL_VERSION} hash {protocol_hash()}"
+        )
+    if not summary.get("milestones"):
+        return f"reached no milestone ({summary.get('env_steps')} env steps; milestones {list(MILESTONES_ENV_STEPS)})"
+    return None
+
+
+def measured_entries(
+    run_paths: list[str | Path], *, skip_refused: bool = False, agent_name: str | None = None
+) -> tuple[list[dict[str, Any]], dict[str, str]]:
+    """Entries from the run records under ``run_paths``, and the refused runs with their reasons.
+
+    Raises :class:`BuildRefused` if a run is refused and ``skip_refused`` is false, and
+    ``ValueError`` if no run record is found. ``agent_name`` renames the agent in the entries.
+    """
+    groups: dict[tuple[str, str, str], list[tuple[Path, dict[str, Any], dict[str, Any]]]] = defaultdict(list)
+    refused: dict[str, str] = {}
+    for path in find_runs(run_paths):
+        record = RunRecord(path)
+        try:
+            config, summary = record.config(), record.summary()
+        except Exception as error:  # an unreadable record is refused, never half-read
+            refused[str(path)] = f"unreadable run record: {error}"
+            continue
+        reason = _refusal(config, summary)
+        if reason:
+            refused[str(path)] = reason
+            continue
+        cfg = config["config"]
+        key = (cfg["agent"], json.dumps(cfg.get("agent_config", {}), sort_keys=True), cfg["task"])
+        groups[key].append((path, config, summary))
+    if refused and not skip_refused:
+        raise BuildRefused(refused)
+    entries = []
+    for (agent, agent_config, task), runs in sorted(groups.items()):
+        seeds = [int(c["config"]["seed"]) for _, c, _ in runs]
+        if len(set(seeds)) != len(seeds):
+            dirs = ", ".join(str(p) for p, _, _ in runs)
+            raise ValueError(f"two run records of {agent} on {task} have the same seed: {dirs}")
+        for budget in MILESTONES_ENV_STEPS:
+            reached = [(p, c, s) for p, c, s in runs if str(budget) in s["milestones"]]
+            if not reached:
+                continue
+            reached.sort(key=lambda r: int(r[1]["config"]["seed"]))
+            scores = [
+                {"seed": int(c["config"]["seed"]), "score": float(s["milestones"][str(budget)])}
+                for _, c, s in reached
+            ]
+            mean, std = mean_std([s["score"] for s in scores])
+            first = reached[0][1]
+            entries.append(
+                {
+                    "agent": {
+                        "name": agent_name or agent,
+                        "version": first["versions"].get("pisac-bench", ""),
+                        "source": first.get("agent_class", agent),
+                        "config": json.loads(agent_config),
+                    },
+                    "task": task,
+                    "budget_env_steps": budget,
+                    "scores": scores,
+                    "mean": mean,
+                    "std": std,
+                    "n_seeds": len(scores),
+                    "provenance": {
+                        "kind": "measured",
+                        "protocol_hash": protocol_hash(),
+                        "package_version": first["versions"].get("pisac-bench", ""),
+                        "runs": [
+                            {
+                                "run_id": f"{agent}/{task}/seed_{c['config']['seed']}",
+                                "seed": int(c["config"]["seed"]),
+                                "config_sha256": hashlib.sha256(
+                                    (Path(p) / "config.json").read_bytes()
+                                ).hexdigest(),
+                                "device": str(c.get("device", "")),
+                                "dtype": str(c.get("dtype", "")),
+                            }
+                            for p, c, _ in reached
+                        ],
+                    },
+                    "evaluation": {
+                        "episodes": int(first["resolved"]["eval_episodes"]),
+                        "deterministic": True,
+                        "action_repeat": int(first["resolved"]["action_repeat"]),
+                    },
+                }
+            )
+    return entries, refused
+
+
+def merge_entries(data: dict[str, Any], entries: list[dict[str, Any]]) -> dict[str, Any]:
+    """``data`` with ``entries`` appended; refuses another protocol or a duplicate entry."""
+    problems = []
+    if data["protocol"]["hash"] != protocol_hash():
+        problems.append(
+            LeaderboardProblem(
+                "$.protocol.hash",
+                f"the file's protocol {data['protocol']['version']} ({data['protocol']['hash']}) is "
+                f"not this package's {PROTOCOL_VERSION} ({protocol_hash()}): protocols cannot be mixed",
+            )
+        )
+    existing = {entry_key(e): i for i, e in enumerate(data["entries"])}
+    for entry in entries:
+        key = entry_key(entry)
+        if key in existing:
+            problems.append(
+                LeaderboardProblem(
+                    f"$.entries[{existing[key]}]",
+                    f"already holds {key[0]} {key[1]} on {key[3]} at {key[4]} env steps; "
+                    "remove it first to replace it",
+                )
+            )
+    if problems:
+        raise LeaderboardInvalid("the merge", problems)
+    merged = dict(data)
+    merged["entries"] = [*data["entries"], *entries]
+    return merged
+
+
+def write_leaderboard(data: dict[str, Any], path: str | Path) -> None:
+    """Validate ``data``, then write it atomically (temp file + rename); nothing on error."""
+    problems = validate_data(data)
+    if problems:
+        raise LeaderboardInvalid(str(path), problems)
+    atomic_write_text(Path(path), json.dumps(data, indent=1, allow_nan=False) + "\n")

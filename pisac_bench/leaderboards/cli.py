@@ -1,0 +1,218 @@
+"""``pisac-bench leaderboard ...``: build, validate, aggregate, render, compare, export, reference.
+
+Every command validates its input file first; a bad file, a refused run or a duplicate entry is an
+error (exit status 2) and nothing is written. Files are written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from pisac_bench.harness.records import atomic_write_text
+
+__all__ = ["add_leaderboard_parser"]
+
+
+def _budget(text: str) -> int:
+    from pisac_bench.harness.config import parse_env_steps
+
+    return parse_env_steps(text)
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.build import (
+        empty_leaderboard,
+        measured_entries,
+        merge_entries,
+        write_leaderboard,
+    )
+    from pisac_bench.leaderboards.validate import load_leaderboard
+
+    out = Path(args.output)
+    base = load_leaderboard(out) if out.exists() else empty_leaderboard(args.description or "")
+    entries, refused = measured_entries(args.runs, skip_refused=args.skip_refused, agent_name=args.agent_name)
+    for path, reason in refused.items():
+        print(f"skipped {path}: {reason}")
+    if not entries:
+        raise ValueError("no run record reached a milestone (100k or 500k env steps): nothing to build")
+    merged = merge_entries(base, entries)
+    write_leaderboard(merged, out)
+    action = "merged into" if base["entries"] else "written to"
+    print(f"{len(entries)} measured entries {action} {out} ({len(merged['entries'])} entries in all)")
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.validate import LeaderboardInvalid, load_leaderboard
+
+    failed = False
+    for path in args.files:
+        try:
+            data = load_leaderboard(path)
+        except LeaderboardInvalid as error:
+            print(error)
+            failed = True
+            continue
+        print(f"{path}: valid ({len(data['entries'])} entries, protocol {data['protocol']['version']} {data['protocol']['hash']})")
+    return 2 if failed else 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.render import render_html, render_markdown
+    from pisac_bench.leaderboards.validate import load_leaderboard
+
+    data = load_leaderboard(args.file)
+    if args.format == "md":
+        text = render_markdown(data)
+        if args.output:
+            atomic_write_text(Path(args.output), text)
+            print(f"written {args.output}")
+        else:
+            print(text, end="")
+        return 0
+    if not args.output:
+        raise ValueError("--format html needs -o OUT.html (the page and its PNG plots are files)")
+    tasks = args.tasks or None
+    written = render_html(
+        data, args.output, run_paths=args.runs or (), reps=args.reps, **({"aggregate_tasks": tasks} if tasks else {})
+    )
+    for path in written:
+        print(f"written {path}")
+    return 0
+
+
+def _cmd_aggregate(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.aggregate import METRICS, aggregate_intervals, score_matrices
+    from pisac_bench.leaderboards.render import PLANET_TASKS
+    from pisac_bench.leaderboards.validate import load_leaderboard
+
+    data = load_leaderboard(args.file)
+    matrices = score_matrices(
+        data["entries"], args.budget, agents=args.agents or None, tasks=args.tasks or list(PLANET_TASKS)
+    )
+    estimates = aggregate_intervals(matrices, reps=args.reps)
+    tasks = next(iter(matrices.values())).tasks
+    print(f"{args.budget} env steps, scores / 1000, over {len(tasks)} tasks: {', '.join(tasks)}")
+    print("95% stratified-bootstrap CIs (rliable), " + f"{args.reps} replications")
+    print("| agent | runs | " + " | ".join(METRICS) + " |")
+    print("| --- | --- |" + " --- |" * len(METRICS))
+    for agent, metrics in estimates.items():
+        cells = " | ".join(f"{m.point:.3f} [{m.low:.3f}, {m.high:.3f}]" for m in metrics.values())
+        print(f"| {agent} | {matrices[agent].scores.shape[0]} | {cells} |")
+    for agent, matrix in matrices.items():
+        if matrix.note:
+            print(f"note: {agent}: {matrix.note}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.compare import compare, format_comparison
+    from pisac_bench.leaderboards.validate import load_leaderboard
+
+    data = load_leaderboard(args.file)
+    print(format_comparison(compare(data, args.agent, args.baseline, reps=args.reps)), end="")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.aggregate import model_index, score_matrices
+    from pisac_bench.leaderboards.compare import resolve_label
+    from pisac_bench.leaderboards.validate import load_leaderboard
+
+    data = load_leaderboard(args.file)
+    exported: Any
+    if args.format == "model-index":
+        if not args.agent or len(args.agent) != 1:
+            raise ValueError("--format model-index needs exactly one --agent NAME")
+        exported = model_index(data, resolve_label(data, args.agent[0]))
+    else:
+        agents = [resolve_label(data, a) for a in args.agent] if args.agent else None
+        exported = {}
+        for budget in (100_000, 500_000):
+            try:
+                matrices = score_matrices(data["entries"], budget, agents=agents, tasks=args.tasks or None)
+            except ValueError:
+                continue
+            exported[str(budget)] = {
+                agent: {"tasks": list(m.tasks), "seeds": m.seeds, "scores": m.scores.tolist(), "note": m.note}
+                for agent, m in matrices.items()
+            }
+        if not exported:
+            raise ValueError("no per-seed scores to export for these agents and tasks")
+    text = json.dumps(exported, indent=1) + "\n"
+    if args.output:
+        atomic_write_text(Path(args.output), text)
+        print(f"written {args.output}")
+    else:
+        print(text, end="")
+    return 0
+
+
+def _cmd_reference(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.build import write_leaderboard
+    from pisac_bench.leaderboards.reference import build_reference
+
+    data = build_reference(args.source)
+    write_leaderboard(data, args.output)
+    print(f"{len(data['entries'])} reference entries written to {args.output}")
+    return 0
+
+
+def add_leaderboard_parser(sub: Any) -> None:
+    """Add ``leaderboard`` and its subcommands to the ``pisac-bench`` parser."""
+    lb = sub.add_parser("leaderboard", help="build, validate, render and compare leaderboard files")
+    cmds = lb.add_subparsers(dest="leaderboard_command", required=True)
+
+    p = cmds.add_parser("build", help="measured entries from finished run records (merged into FILE)")
+    p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
+    p.add_argument("-o", "--output", required=True, help="leaderboard file; an existing one is merged into")
+    p.add_argument("--skip-refused", action="store_true", help="build from the acceptable runs, listing the others")
+    p.add_argument("--agent-name", default=None, help="name of the agent in the entries (default: the run's)")
+    p.add_argument("--description", default=None, help="description of a new file")
+    p.set_defaults(func=_cmd_build)
+
+    p = cmds.add_parser("validate", help="schema and consistency checks")
+    p.add_argument("files", nargs="+")
+    p.set_defaults(func=_cmd_validate)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
+        p.add_argument("--tasks", nargs="*", default=None, help="tasks to aggregate over (default: the six PlaNet tasks)")
+
+    p = cmds.add_parser("render", help="Markdown table, or an HTML page with plots")
+    p.add_argument("file")
+    p.add_argument("--format", choices=["md", "html"], default="md")
+    p.add_argument("-o", "--output", default=None, help="output file (md: default stdout)")
+    p.add_argument("--runs", nargs="*", default=None, help="run records for learning curves (html)")
+    common(p)
+    p.set_defaults(func=_cmd_render)
+
+    p = cmds.add_parser("aggregate", help="IQM, mean, median, optimality gap with bootstrap CIs")
+    p.add_argument("file")
+    p.add_argument("--budget", type=_budget, default=100_000, help="100k or 500k env steps")
+    p.add_argument("--agents", nargs="*", default=None, help="agent labels (default: all with per-seed scores)")
+    common(p)
+    p.set_defaults(func=_cmd_aggregate)
+
+    p = cmds.add_parser("compare", help="an agent against a baseline (default PI-SAC)")
+    p.add_argument("file")
+    p.add_argument("--agent", required=True)
+    p.add_argument("--baseline", default="PI-SAC")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
+    p.set_defaults(func=_cmd_compare)
+
+    p = cmds.add_parser("export", help="rliable score matrices, or Hugging Face model-index metadata")
+    p.add_argument("file")
+    p.add_argument("--format", choices=["rliable", "model-index"], default="rliable")
+    p.add_argument("--agent", nargs="*", default=None, help="agents (model-index: exactly one)")
+    p.add_argument("--tasks", nargs="*", default=None)
+    p.add_argument("-o", "--output", default=None)
+    p.set_defaults(func=_cmd_export)
+
+    p = cmds.add_parser("reference", help="the reference leaderboard from published data files")
+    p.add_argument("--source", required=True, help="directory with published_scores.json and the per-seed files")
+    p.add_argument("-o", "--output", required=True)
+    p.set_defaults(func=_cmd_reference)

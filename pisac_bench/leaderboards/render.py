@@ -1,0 +1,273 @@
+"""Leaderboards as a Markdown table, and as a static HTML page with plots.
+
+Tables: one per budget (100k, 500k env steps), one row per agent (reported agents labelled with their
+source), one column per task, cells ``mean ± std (n)``. Numbers print as given: integers (the
+published tables) without decimals, measured means with one.
+
+The HTML page holds the same tables, sortable by clicking a header (inline script, no network), and
+PNG plots written beside it: aggregate IQM, mean, median and optimality gap with 95% bootstrap CIs,
+and performance profiles (rliable), over the tasks every plotted agent has; learning curves where run
+records are given.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pisac_bench.leaderboards.aggregate import (
+    METRICS,
+    agent_label,
+    aggregate_intervals,
+    score_matrices,
+)
+from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
+
+__all__ = ["PLANET_TASKS", "format_number", "render_html", "render_markdown", "table_rows"]
+
+#: The six tasks of the PlaNet benchmark, shared by most published tables.
+PLANET_TASKS = (
+    "cartpole-swingup",
+    "reacher-easy",
+    "cheetah-run",
+    "finger-spin",
+    "walker-walk",
+    "ball_in_cup-catch",
+)
+
+
+def format_number(value: float) -> str:
+    """``816`` for integer values, else one decimal.
+
+    Example:
+        >>> format_number(816), format_number(812.34)
+        ('816', '812.3')
+    """
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
+
+
+def _cell(entry: dict[str, Any]) -> str:
+    text = format_number(entry["mean"])
+    if entry["std"] is not None:
+        text += f" ± {format_number(entry['std'])}"
+    if entry["n_seeds"] is not None:
+        text += f" ({entry['n_seeds']})"
+    return text
+
+
+def table_rows(data: dict[str, Any], budget_env_steps: int) -> tuple[list[str], list[tuple[str, dict[str, Any]]]]:
+    """Tasks (columns, protocol order) and ``(agent label, {task: entry})`` rows of one budget.
+
+    Measured agents come first, then reported ones in file order.
+    """
+    rows: dict[str, dict[str, Any]] = {}
+    measured: dict[str, bool] = {}
+    for entry in data["entries"]:
+        if entry["budget_env_steps"] != budget_env_steps:
+            continue
+        label = agent_label(entry)
+        rows.setdefault(label, {})[entry["task"]] = entry
+        measured[label] = entry["provenance"]["kind"] == "measured"
+    tasks = [t for t in TASKS if any(t in r for r in rows.values())]
+    order = sorted(rows, key=lambda label: not measured[label])  # stable: file order within kind
+    return tasks, [(label, rows[label]) for label in order]
+
+
+def _budget_name(budget: int) -> str:
+    return f"{budget // 1000}k"
+
+
+def render_markdown(data: dict[str, Any]) -> str:
+    """The tables of every budget, with the sources of the reported entries."""
+    out = [
+        f"# Leaderboard ({data['benchmark']}, protocol {data['protocol']['version']}, "
+        f"hash {data['protocol']['hash']})",
+        "",
+        "Mean ± sample std of the evaluation return over seeds (number of seeds in brackets), at the "
+        "budget in environment steps.",
+    ]
+    if data.get("description"):
+        out += ["", data["description"]]
+    for budget in MILESTONES_ENV_STEPS:
+        tasks, rows = table_rows(data, budget)
+        if not rows:
+            continue
+        out += ["", f"## {_budget_name(budget)} env steps", ""]
+        out.append("| agent | " + " | ".join(tasks) + " |")
+        out.append("| --- |" + " --- |" * len(tasks))
+        for label, cells in rows:
+            out.append(
+                f"| {label} | " + " | ".join(_cell(cells[t]) if t in cells else "-" for t in tasks) + " |"
+            )
+    if data.get("sources"):
+        out += ["", "## Sources", ""]
+        out += [f"- `{key}`: {citation}" for key, citation in data["sources"].items()]
+    notes = [
+        (agent_label(e), e["task"], e["budget_env_steps"], e["provenance"].get("notes"))
+        for e in data["entries"]
+        if e["provenance"].get("notes")
+    ]
+    if notes:
+        out += ["", "## Notes", ""]
+        out += [f"- {label}, {task}, {_budget_name(b)}: {note}" for label, task, b, note in notes]
+    return "\n".join(out) + "\n"
+
+
+_SORT_SCRIPT = """
+document.querySelectorAll("table.sortable").forEach(function (table) {
+  table.querySelectorAll("th").forEach(function (th, column) {
+    th.addEventListener("click", function () {
+      var body = table.tBodies[0];
+      var rows = Array.prototype.slice.call(body.rows);
+      var ascending = th.getAttribute("data-order") !== "ascending";
+      rows.sort(function (a, b) {
+        var x = a.cells[column].getAttribute("data-sort"), y = b.cells[column].getAttribute("data-sort");
+        var nx = parseFloat(x), ny = parseFloat(y);
+        var cmp = (isNaN(nx) || isNaN(ny)) ? String(x).localeCompare(String(y)) : nx - ny;
+        return ascending ? cmp : -cmp;
+      });
+      rows.forEach(function (row) { body.appendChild(row); });
+      table.querySelectorAll("th").forEach(function (other) { other.removeAttribute("data-order"); });
+      th.setAttribute("data-order", ascending ? "ascending" : "descending");
+    });
+  });
+});
+"""
+
+
+def _html_table(data: dict[str, Any], budget: int) -> str:
+    tasks, rows = table_rows(data, budget)
+    head = "".join(f"<th>{html.escape(t)}</th>" for t in ["agent", *tasks])
+    body = []
+    for label, cells in rows:
+        tds = [f'<td data-sort="{html.escape(label)}">{html.escape(label)}</td>']
+        for task in tasks:
+            if task in cells:
+                tds.append(f'<td data-sort="{cells[task]["mean"]}">{html.escape(_cell(cells[task]))}</td>')
+            else:
+                tds.append('<td data-sort="-1">-</td>')
+        body.append("<tr>" + "".join(tds) + "</tr>")
+    return (
+        f'<table class="sortable" id="table-{budget}"><thead><tr>{head}</tr></thead>'
+        f"<tbody>{''.join(body)}</tbody></table>"
+    )
+
+
+def _plot_aggregates(data: dict[str, Any], budget: int, tasks: Sequence[str], out_dir: Path, reps: int) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    entries = [e for e in data["entries"] if e["task"] in tasks and e["scores"] is not None]
+    agents = sorted(
+        {
+            agent_label(e)
+            for e in entries
+            if e["budget_env_steps"] == budget
+            and all(
+                any(agent_label(o) == agent_label(e) and o["task"] == t and o["budget_env_steps"] == budget for o in entries)
+                for t in tasks
+            )
+        }
+    )
+    if not agents:
+        return []
+    matrices = score_matrices(entries, budget, agents=agents, tasks=list(tasks))
+    estimates = aggregate_intervals(matrices, reps=reps)
+    points = {a: np.array([estimates[a][m].point for m in METRICS]) for a in agents}
+    intervals = {
+        a: np.array([[estimates[a][m].low for m in METRICS], [estimates[a][m].high for m in METRICS]])
+        for a in agents
+    }
+    name = _budget_name(budget)
+    fig, _ = plot_utils.plot_interval_estimates(
+        points, intervals, metric_names=list(METRICS), algorithms=agents, xlabel="Normalized score (return / 1000)"
+    )
+    fig.suptitle(f"Aggregates over {len(tasks)} tasks at {name} env steps (95% bootstrap CIs)", y=1.08)
+    aggregate_png = out_dir / f"aggregates_{name}.png"
+    fig.savefig(aggregate_png, bbox_inches="tight", dpi=110)
+    plt.close(fig)
+    taus = np.linspace(0.0, 1.0, 81)
+    profiles, profile_cis = rly.create_performance_profile(
+        {a: m.scores for a, m in matrices.items()}, taus, reps=min(reps, 2000)
+    )
+    fig, ax = plt.subplots(figsize=(6, 4))
+    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=profile_cis, ax=ax)
+    ax.legend([*agents], loc="lower left", fontsize=7)
+    ax.set_title(f"Performance profiles at {name} env steps")
+    profile_png = out_dir / f"profiles_{name}.png"
+    fig.savefig(profile_png, bbox_inches="tight", dpi=110)
+    plt.close(fig)
+    return [aggregate_png, profile_png]
+
+
+def render_html(
+    data: dict[str, Any],
+    out_file: str | Path,
+    *,
+    run_paths: Sequence[str | Path] = (),
+    aggregate_tasks: Sequence[str] = PLANET_TASKS,
+    reps: int = 2000,
+) -> list[Path]:
+    """Write the HTML page and its PNG plots (in ``<stem>_files/`` beside it); returns the files."""
+    out_file = Path(out_file)
+    assets = out_file.with_name(out_file.stem + "_files")
+    assets.mkdir(parents=True, exist_ok=True)
+    pngs: list[Path] = []
+    for budget in MILESTONES_ENV_STEPS:
+        pngs += _plot_aggregates(data, budget, aggregate_tasks, assets, reps)
+    if run_paths:
+        from pisac_bench.harness.report import load_runs, plot_learning_curves
+
+        pngs += plot_learning_curves(load_runs(run_paths), assets)
+    sections = []
+    for budget in MILESTONES_ENV_STEPS:
+        if table_rows(data, budget)[1]:
+            sections.append(f"<h2>{_budget_name(budget)} env steps</h2>{_html_table(data, budget)}")
+    figures = "".join(
+        f'<figure><img src="{html.escape(assets.name)}/{html.escape(p.name)}" alt="{html.escape(p.stem)}">'
+        f"<figcaption>{html.escape(p.stem)}</figcaption></figure>"
+        for p in pngs
+    )
+    sources = "".join(
+        f"<li><code>{html.escape(k)}</code>: {html.escape(v)}</li>" for k, v in data.get("sources", {}).items()
+    )
+    title = f"pisac-bench leaderboard (protocol {data['protocol']['version']}, {data['protocol']['hash']})"
+    page = f"""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<title>{html.escape(title)}</title>
+<style>
+body {{ font-family: sans-serif; margin: 2em; }}
+table {{ border-collapse: collapse; margin-bottom: 1.5em; font-size: 0.9em; }}
+th, td {{ border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }}
+th {{ cursor: pointer; background: #f0f0f0; }}
+td:first-child, th:first-child {{ text-align: left; }}
+th[data-order=ascending]::after {{ content: " \\25B2"; }}
+th[data-order=descending]::after {{ content: " \\25BC"; }}
+figure {{ display: inline-block; margin: 0 1em 1em 0; }}
+img {{ max-width: 640px; }}
+</style>
+</head>
+<body>
+<h1>{html.escape(title)}</h1>
+<p>Mean ± sample std of the evaluation return over seeds (number of seeds in brackets) at the budget
+in environment steps. Click a column header to sort. Aggregates (normalized by 1000) over
+{html.escape(", ".join(aggregate_tasks))}, for agents with per-seed scores on all of them.</p>
+{"".join(sections)}
+{figures}
+<h2>Sources</h2><ul>{sources}</ul>
+<script>{_SORT_SCRIPT}</script>
+</body>
+</html>
+"""
+    out_file.write_text(page, encoding="utf-8")
+    return [out_file, *pngs]
