@@ -139,14 +139,23 @@ def score_matrices(
 
 
 def bootstrap_estimates(score_dict: dict[str, Any], func: Any, reps: int, seed: int) -> tuple[dict, dict]:
+    """rliable's point estimates and 95% stratified-bootstrap CIs of ``func``, seeded."""
     from rliable import library as rly
 
-    with warnings.catch_warnings():
-        # arch deprecates RandomState in favour of Generator; rliable 1.2 passes a RandomState.
-        warnings.simplefilter("ignore", FutureWarning)
-        return rly.get_interval_estimates(
-            score_dict, func, reps=reps, random_state=np.random.RandomState(seed)
-        )
+    # rliable 1.2's stratified bootstrap draws its indices from NumPy's global generator (its
+    # ``random_state`` reaches arch, which does not use it for them): seed the global generator
+    # for the call and restore it after, so that estimates are reproducible.
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            # arch deprecates RandomState in favour of Generator; rliable 1.2 passes a RandomState.
+            warnings.simplefilter("ignore", FutureWarning)
+            return rly.get_interval_estimates(
+                score_dict, func, reps=reps, random_state=np.random.RandomState(seed)
+            )
+    finally:
+        np.random.set_state(saved)
 
 
 def aggregate_intervals(

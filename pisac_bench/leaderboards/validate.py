@@ -20,6 +20,7 @@ Example:
 from __future__ import annotations
 
 import json
+from collections import defaultdict
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -97,7 +98,9 @@ def _parse(text: str, source: str) -> Any:
     try:
         return json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as error:
-        hint = " (the file ends early: truncated?)" if error.pos >= len(text.rstrip()) else ""
+        ends = text.rstrip()
+        truncated = error.pos >= len(ends) or (ends[:1] in "{[" and not ends.endswith(("}", "]")))
+        hint = " (the file ends before its JSON does: truncated?)" if truncated else ""
         raise LeaderboardInvalid(
             source,
             [
@@ -110,18 +113,47 @@ def _parse(text: str, source: str) -> Any:
         raise LeaderboardInvalid(source, [LeaderboardProblem("$", str(error))]) from None
 
 
+def _discriminating(error: Any) -> bool:
+    """An error that rules a oneOf branch out: the wrong type, or another provenance kind."""
+    return error.validator in ("type", "const") and list(error.relative_path) in ([], ["kind"])
+
+
+def _one_of_problems(error: Any) -> list[LeaderboardProblem]:
+    """The errors of the oneOf branch the instance was meant for (its type, its ``kind``)."""
+    branches: dict[Any, list[Any]] = defaultdict(list)
+    for sub in error.context:
+        branches[sub.relative_schema_path[0]].append(sub)
+    viable = [errs for errs in branches.values() if not any(_discriminating(e) for e in errs)]
+    if len(viable) == 1:
+        return [p for sub in viable[0] for p in _problems_of(sub)]
+    instance = error.instance
+    if isinstance(instance, dict) and "kind" in instance:
+        kinds = sorted(
+            str(e.validator_value) for errs in branches.values() for e in errs if e.validator == "const"
+        )
+        return [
+            LeaderboardProblem(
+                json_path([*error.absolute_path, "kind"]),
+                f"{instance['kind']!r} is not one of {kinds}",
+            )
+        ]
+    types = sorted({str(e.validator_value) for errs in branches.values() for e in errs if e.validator == "type"})
+    return [LeaderboardProblem(json_path(error.absolute_path), f"{instance!r} is not of type {' or '.join(types)}")]
+
+
+def _problems_of(error: Any) -> list[LeaderboardProblem]:
+    if error.validator == "oneOf" and error.context:
+        return _one_of_problems(error)
+    return [LeaderboardProblem(json_path(error.absolute_path), error.message)]
+
+
 def _schema_problems(data: Any) -> list[LeaderboardProblem]:
     from jsonschema import Draft202012Validator
-    from jsonschema.exceptions import best_match
 
     validator = Draft202012Validator(schema())
     problems = []
     for error in sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path))):
-        # A oneOf failure says only "not valid under any of the given schemas": show the branch
-        # that came closest (for provenance, the one whose "kind" matches).
-        if error.validator == "oneOf" and error.context:
-            error = best_match(error.context)
-        problems.append(LeaderboardProblem(json_path(error.absolute_path), error.message))
+        problems.extend(_problems_of(error))
     return problems
 
 
