@@ -64,7 +64,8 @@ def record_episode_video(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.mp4")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+    fourcc = cv2.VideoWriter_fourcc(*"mp4v")  # type: ignore[attr-defined]
+    writer = cv2.VideoWriter(str(tmp), fourcc, fps, (width, height))
     if not writer.isOpened():
         raise RuntimeError(f"OpenCV could not open an MP4 writer for {tmp}")
     frames, total = 0, 0.0

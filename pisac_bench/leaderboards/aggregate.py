@@ -119,7 +119,10 @@ def score_matrices(
     columns = tuple(sorted(common))
     out = {}
     for agent in chosen:
-        per_task = {t: sorted(by_agent[agent][t], key=lambda s: (str(type(s["seed"])), s["seed"])) for t in columns}
+        per_task = {
+            t: sorted(by_agent[agent][t], key=lambda s: (str(type(s["seed"])), s["seed"]))
+            for t in columns
+        }
         runs = min(len(v) for v in per_task.values())
         dropped = {t: len(v) - runs for t, v in per_task.items() if len(v) > runs}
         note = (
@@ -138,8 +141,10 @@ def score_matrices(
     return out
 
 
-def bootstrap_estimates(score_dict: dict[str, Any], func: Any, reps: int, seed: int) -> tuple[dict, dict]:
-    """rliable's point estimates and 95% stratified-bootstrap CIs of ``func``, seeded."""
+def bootstrap_estimates(
+    score_dict: dict[str, Any], func: Any, reps: int, seed: int
+) -> tuple[dict, dict]:
+    """Rliable's point estimates and 95% stratified-bootstrap CIs of ``func``, seeded."""
     from rliable import library as rly
 
     # rliable 1.2's stratified bootstrap draws its indices from NumPy's global generator (its
@@ -167,7 +172,9 @@ def aggregate_intervals(
     )
     return {
         agent: {
-            name: Interval(float(points[agent][i]), float(intervals[agent][0, i]), float(intervals[agent][1, i]))
+            name: Interval(
+                float(points[agent][i]), float(intervals[agent][0, i]), float(intervals[agent][1, i])
+            )
             for i, name in enumerate(METRICS)
         }
         for agent in matrices
@@ -189,7 +196,9 @@ def probability_of_improvement(
         reps,
         seed,
     )
-    return Interval(float(points["x,y"][0]), float(intervals["x,y"][0, 0]), float(intervals["x,y"][1, 0]))
+    return Interval(
+        float(points["x,y"][0]), float(intervals["x,y"][0, 0]), float(intervals["x,y"][1, 0])
+    )
 
 
 def model_index(data: dict[str, Any], agent: str) -> dict[str, Any]:

@@ -91,7 +91,9 @@ def measured_entries(
     Raises :class:`BuildRefused` if a run is refused and ``skip_refused`` is false, and
     ``ValueError`` if no run record is found. ``agent_name`` renames the agent in the entries.
     """
-    groups: dict[tuple[str, str, str], list[tuple[Path, dict[str, Any], dict[str, Any]]]] = defaultdict(list)
+    groups: dict[tuple[str, str, str], list[tuple[Path, dict[str, Any], dict[str, Any]]]] = defaultdict(
+        list
+    )
     refused: dict[str, str] = {}
     for path in find_runs(run_paths):
         record = RunRecord(path)

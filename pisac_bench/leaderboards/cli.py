@@ -33,7 +33,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     base = load_leaderboard(out) if out.exists() else empty_leaderboard(args.description or "")
-    entries, refused = measured_entries(args.runs, skip_refused=args.skip_refused, agent_name=args.agent_name)
+    entries, refused = measured_entries(
+        args.runs, skip_refused=args.skip_refused, agent_name=args.agent_name
+    )
     for path, reason in refused.items():
         print(f"skipped {path}: {reason}")
     if not entries:
@@ -56,7 +58,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             print(error)
             failed = True
             continue
-        print(f"{path}: valid ({len(data['entries'])} entries, protocol {data['protocol']['version']} {data['protocol']['hash']})")
+        print(
+            f"{path}: valid ({len(data['entries'])} entries, protocol {data['protocol']['version']} {data['protocol']['hash']})"
+        )
     return 2 if failed else 0
 
 
@@ -77,7 +81,11 @@ def _cmd_render(args: argparse.Namespace) -> int:
         raise ValueError("--format html needs -o OUT.html (the page and its PNG plots are files)")
     tasks = args.tasks or None
     written = render_html(
-        data, args.output, run_paths=args.runs or (), reps=args.reps, **({"aggregate_tasks": tasks} if tasks else {})
+        data,
+        args.output,
+        run_paths=args.runs or (),
+        reps=args.reps,
+        **({"aggregate_tasks": tasks} if tasks else {}),
     )
     for path in written:
         print(f"written {path}")
@@ -133,11 +141,18 @@ def _cmd_export(args: argparse.Namespace) -> int:
         exported = {}
         for budget in (100_000, 500_000):
             try:
-                matrices = score_matrices(data["entries"], budget, agents=agents, tasks=args.tasks or None)
+                matrices = score_matrices(
+                    data["entries"], budget, agents=agents, tasks=args.tasks or None
+                )
             except ValueError:
                 continue
             exported[str(budget)] = {
-                agent: {"tasks": list(m.tasks), "seeds": m.seeds, "scores": m.scores.tolist(), "note": m.note}
+                agent: {
+                    "tasks": list(m.tasks),
+                    "seeds": m.seeds,
+                    "scores": m.scores.tolist(),
+                    "note": m.note,
+                }
                 for agent, m in matrices.items()
             }
         if not exported:
@@ -168,9 +183,15 @@ def add_leaderboard_parser(sub: Any) -> None:
 
     p = cmds.add_parser("build", help="measured entries from finished run records (merged into FILE)")
     p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
-    p.add_argument("-o", "--output", required=True, help="leaderboard file; an existing one is merged into")
-    p.add_argument("--skip-refused", action="store_true", help="build from the acceptable runs, listing the others")
-    p.add_argument("--agent-name", default=None, help="name of the agent in the entries (default: the run's)")
+    p.add_argument(
+        "-o", "--output", required=True, help="leaderboard file; an existing one is merged into"
+    )
+    p.add_argument(
+        "--skip-refused", action="store_true", help="build from the acceptable runs, listing the others"
+    )
+    p.add_argument(
+        "--agent-name", default=None, help="name of the agent in the entries (default: the run's)"
+    )
     p.add_argument("--description", default=None, help="description of a new file")
     p.set_defaults(func=_cmd_build)
 
@@ -180,7 +201,12 @@ def add_leaderboard_parser(sub: Any) -> None:
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
-        p.add_argument("--tasks", nargs="*", default=None, help="tasks to aggregate over (default: the six PlaNet tasks)")
+        p.add_argument(
+            "--tasks",
+            nargs="*",
+            default=None,
+            help="tasks to aggregate over (default: the six PlaNet tasks)",
+        )
 
     p = cmds.add_parser("render", help="Markdown table, or an HTML page with plots")
     p.add_argument("file")
@@ -193,7 +219,9 @@ def add_leaderboard_parser(sub: Any) -> None:
     p = cmds.add_parser("aggregate", help="IQM, mean, median, optimality gap with bootstrap CIs")
     p.add_argument("file")
     p.add_argument("--budget", type=_budget, default=100_000, help="100k or 500k env steps")
-    p.add_argument("--agents", nargs="*", default=None, help="agent labels (default: all with per-seed scores)")
+    p.add_argument(
+        "--agents", nargs="*", default=None, help="agent labels (default: all with per-seed scores)"
+    )
     common(p)
     p.set_defaults(func=_cmd_aggregate)
 
@@ -213,6 +241,8 @@ def add_leaderboard_parser(sub: Any) -> None:
     p.set_defaults(func=_cmd_export)
 
     p = cmds.add_parser("reference", help="the reference leaderboard from published data files")
-    p.add_argument("--source", required=True, help="directory with published_scores.json and the per-seed files")
+    p.add_argument(
+        "--source", required=True, help="directory with published_scores.json and the per-seed files"
+    )
     p.add_argument("-o", "--output", required=True)
     p.set_defaults(func=_cmd_reference)

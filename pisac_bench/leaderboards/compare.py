@@ -16,8 +16,8 @@ import numpy as np
 from pisac_bench.leaderboards.aggregate import (
     NORMALIZER,
     Interval,
-    bootstrap_estimates,
     agent_label,
+    bootstrap_estimates,
     probability_of_improvement,
     score_matrices,
 )
@@ -47,7 +47,9 @@ def resolve_label(data: dict[str, Any], name: str) -> str:
         return name
     matches = [label for label, e in labels.items() if e["agent"]["name"] == name]
     if not matches:
-        raise ValueError(f"no agent {name!r} in the leaderboard; its agents are: {', '.join(sorted(labels))}")
+        raise ValueError(
+            f"no agent {name!r} in the leaderboard; its agents are: {', '.join(sorted(labels))}"
+        )
     measured = [m for m in matches if labels[m]["provenance"]["kind"] == "measured"]
     return (measured or matches)[0]
 
@@ -61,7 +63,9 @@ def _iqm_difference(x: np.ndarray, y: np.ndarray, reps: int, seed: int) -> Inter
         reps,
         seed,
     )
-    return Interval(float(points["x-y"][0]), float(intervals["x-y"][0, 0]), float(intervals["x-y"][1, 0]))
+    return Interval(
+        float(points["x-y"][0]), float(intervals["x-y"][0, 0]), float(intervals["x-y"][1, 0])
+    )
 
 
 def compare(

@@ -122,13 +122,16 @@ def _per_seed(
     for task in sorted(curves):
         repeat = action_repeat if isinstance(action_repeat, int) else action_repeat[task]
         for budget in MILESTONES_ENV_STEPS:
-            scores = []
+            scores: list[dict[str, Any]] = []
             for seed in sorted(curves[task], key=lambda s: (len(s), s)):
                 points = [s for s in curves[task][seed] if s <= budget]
                 if not points or max(curves[task][seed]) < budget - 20_000:
                     continue  # this seed's curve stops before the milestone
                 at = max(points)
-                score = {"seed": int(seed) if seed.isdigit() else seed, "score": curves[task][seed][at]}
+                score: dict[str, Any] = {
+                    "seed": int(seed) if seed.isdigit() else seed,
+                    "score": curves[task][seed][at],
+                }
                 if at != budget:
                     score["evaluated_env_steps"] = at
                 scores.append(score)
@@ -173,7 +176,7 @@ def _drq_rows(path: Path) -> list[tuple[str, str, int, float]]:
 
 
 def _drqv2_rows(directory: Path) -> list[tuple[str, str, int, float]]:
-    rows = []
+    rows: list[tuple[str, str, int, float]] = []
     for path in sorted(directory.glob("dmc_*.csv")):
         with path.open(newline="") as handle:
             rows.extend(

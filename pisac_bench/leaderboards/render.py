@@ -59,7 +59,9 @@ def _cell(entry: dict[str, Any]) -> str:
     return text
 
 
-def table_rows(data: dict[str, Any], budget_env_steps: int) -> tuple[list[str], list[tuple[str, dict[str, Any]]]]:
+def table_rows(
+    data: dict[str, Any], budget_env_steps: int
+) -> tuple[list[str], list[tuple[str, dict[str, Any]]]]:
     """Tasks (columns, protocol order) and ``(agent label, {task: entry})`` rows of one budget.
 
     Measured agents come first, then reported ones in file order.
@@ -101,7 +103,9 @@ def render_markdown(data: dict[str, Any]) -> str:
         out.append("| --- |" + " --- |" * len(tasks))
         for label, cells in rows:
             out.append(
-                f"| {label} | " + " | ".join(_cell(cells[t]) if t in cells else "-" for t in tasks) + " |"
+                f"| {label} | "
+                + " | ".join(_cell(cells[t]) if t in cells else "-" for t in tasks)
+                + " |"
             )
     if data.get("sources"):
         out += ["", "## Sources", ""]
@@ -136,6 +140,18 @@ document.querySelectorAll("table.sortable").forEach(function (table) {
     });
   });
 });
+// A link can ask for a sorted table: page.html?sort=cheetah-run&order=descending
+(function () {
+  var params = new URLSearchParams(window.location.search);
+  var column = params.get("sort");
+  if (!column) { return; }
+  document.querySelectorAll("table.sortable th").forEach(function (th) {
+    if (th.textContent === column) {
+      th.click();
+      if (params.get("order") === "descending") { th.click(); }
+    }
+  });
+})();
 """
 
 
@@ -147,7 +163,9 @@ def _html_table(data: dict[str, Any], budget: int) -> str:
         tds = [f'<td data-sort="{html.escape(label)}">{html.escape(label)}</td>']
         for task in tasks:
             if task in cells:
-                tds.append(f'<td data-sort="{cells[task]["mean"]}">{html.escape(_cell(cells[task]))}</td>')
+                tds.append(
+                    f'<td data-sort="{cells[task]["mean"]}">{html.escape(_cell(cells[task]))}</td>'
+                )
             else:
                 tds.append('<td data-sort="-1">-</td>')
         body.append("<tr>" + "".join(tds) + "</tr>")
@@ -157,7 +175,9 @@ def _html_table(data: dict[str, Any], budget: int) -> str:
     )
 
 
-def _plot_aggregates(data: dict[str, Any], budget: int, tasks: Sequence[str], out_dir: Path, reps: int) -> list[Path]:
+def _plot_aggregates(
+    data: dict[str, Any], budget: int, tasks: Sequence[str], out_dir: Path, reps: int
+) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -172,7 +192,12 @@ def _plot_aggregates(data: dict[str, Any], budget: int, tasks: Sequence[str], ou
             for e in entries
             if e["budget_env_steps"] == budget
             and all(
-                any(agent_label(o) == agent_label(e) and o["task"] == t and o["budget_env_steps"] == budget for o in entries)
+                any(
+                    agent_label(o) == agent_label(e)
+                    and o["task"] == t
+                    and o["budget_env_steps"] == budget
+                    for o in entries
+                )
                 for t in tasks
             )
         }
@@ -187,10 +212,21 @@ def _plot_aggregates(data: dict[str, Any], budget: int, tasks: Sequence[str], ou
         for a in agents
     }
     name = _budget_name(budget)
+    colors = dict(zip(agents, sns_palette(len(agents)), strict=True))
     fig, _ = plot_utils.plot_interval_estimates(
-        points, intervals, metric_names=list(METRICS), algorithms=agents, xlabel="Normalized score (return / 1000)"
+        points,
+        intervals,
+        metric_names=list(METRICS),
+        algorithms=agents,
+        colors=colors,
+        row_height=0.6,
+        xlabel_y_coordinate=-0.45 / max(len(agents), 1) ** 0.5,
+        xlabel="Normalized score (return / 1000)",
     )
-    fig.suptitle(f"Aggregates over {len(tasks)} tasks at {name} env steps (95% bootstrap CIs)", y=1.08)
+    fig.suptitle(
+        f"Aggregates over {len(tasks)} tasks at {name} env steps (95% bootstrap CIs)",
+        y=1.0 + 0.5 / len(agents),
+    )
     aggregate_png = out_dir / f"aggregates_{name}.png"
     fig.savefig(aggregate_png, bbox_inches="tight", dpi=110)
     plt.close(fig)
@@ -199,13 +235,25 @@ def _plot_aggregates(data: dict[str, Any], budget: int, tasks: Sequence[str], ou
         {a: m.scores for a, m in matrices.items()}, taus, reps=min(reps, 2000)
     )
     fig, ax = plt.subplots(figsize=(6, 4))
-    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=profile_cis, ax=ax)
-    ax.legend([*agents], loc="lower left", fontsize=7)
+    plot_utils.plot_performance_profiles(
+        profiles, taus, performance_profile_cis=profile_cis, colors=colors, ax=ax
+    )
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([0], [0], color=colors[a], lw=2) for a in agents]
+    ax.legend(handles, agents, loc="lower left", fontsize=7)
     ax.set_title(f"Performance profiles at {name} env steps")
     profile_png = out_dir / f"profiles_{name}.png"
     fig.savefig(profile_png, bbox_inches="tight", dpi=110)
     plt.close(fig)
     return [aggregate_png, profile_png]
+
+
+def sns_palette(n: int) -> list[Any]:
+    """``n`` colours of seaborn's colour-blind palette (rliable's default)."""
+    import seaborn as sns
+
+    return list(sns.color_palette("colorblind", n))
 
 
 def render_html(
@@ -237,9 +285,12 @@ def render_html(
         for p in pngs
     )
     sources = "".join(
-        f"<li><code>{html.escape(k)}</code>: {html.escape(v)}</li>" for k, v in data.get("sources", {}).items()
+        f"<li><code>{html.escape(k)}</code>: {html.escape(v)}</li>"
+        for k, v in data.get("sources", {}).items()
     )
-    title = f"pisac-bench leaderboard (protocol {data['protocol']['version']}, {data['protocol']['hash']})"
+    title = (
+        f"pisac-bench leaderboard (protocol {data['protocol']['version']}, {data['protocol']['hash']})"
+    )
     page = f"""<!DOCTYPE html>
 <html lang="en">
 <head>
@@ -260,7 +311,7 @@ img {{ max-width: 640px; }}
 <body>
 <h1>{html.escape(title)}</h1>
 <p>Mean ± sample std of the evaluation return over seeds (number of seeds in brackets) at the budget
-in environment steps. Click a column header to sort. Aggregates (normalized by 1000) over
+in environment steps. Click a column header to sort (or link to <code>?sort=TASK&amp;order=descending</code>). Aggregates (normalized by 1000) over
 {html.escape(", ".join(aggregate_tasks))}, for agents with per-seed scores on all of them.</p>
 {"".join(sections)}
 {figures}

@@ -68,7 +68,9 @@ class LeaderboardInvalid(ValueError):
         self.source, self.problems = source, problems
         lines = "\n".join(f"  {p}" for p in problems[:50])
         more = f"\n  ... and {len(problems) - 50} more" if len(problems) > 50 else ""
-        super().__init__(f"{source} is not a valid leaderboard ({len(problems)} problems):\n{lines}{more}")
+        super().__init__(
+            f"{source} is not a valid leaderboard ({len(problems)} problems):\n{lines}{more}"
+        )
 
 
 def json_path(parts: Any) -> str:
@@ -137,8 +139,14 @@ def _one_of_problems(error: Any) -> list[LeaderboardProblem]:
                 f"{instance['kind']!r} is not one of {kinds}",
             )
         ]
-    types = sorted({str(e.validator_value) for errs in branches.values() for e in errs if e.validator == "type"})
-    return [LeaderboardProblem(json_path(error.absolute_path), f"{instance!r} is not of type {' or '.join(types)}")]
+    types = sorted(
+        {str(e.validator_value) for errs in branches.values() for e in errs if e.validator == "type"}
+    )
+    return [
+        LeaderboardProblem(
+            json_path(error.absolute_path), f"{instance!r} is not of type {' or '.join(types)}"
+        )
+    ]
 
 
 def _problems_of(error: Any) -> list[LeaderboardProblem]:
@@ -157,12 +165,18 @@ def _schema_problems(data: Any) -> list[LeaderboardProblem]:
     return problems
 
 
-def entry_key(entry: dict[str, Any]) -> tuple[str, str, str, str, int]:
+def entry_key(entry: dict[str, Any]) -> tuple[Any, ...]:
     """What makes an entry unique: agent name and version, source, task, budget."""
     provenance = entry.get("provenance", {})
     source = provenance.get("source", "measured") if provenance.get("kind") == "reported" else "measured"
     agent = entry.get("agent", {})
-    return (agent.get("name"), agent.get("version"), source, entry.get("task"), entry.get("budget_env_steps"))
+    return (
+        agent.get("name"),
+        agent.get("version"),
+        source,
+        entry.get("task"),
+        entry.get("budget_env_steps"),
+    )
 
 
 def _close(a: float, b: float) -> bool:
@@ -200,7 +214,9 @@ def _entry_problems(entry: dict[str, Any], at: str, data: dict[str, Any]) -> lis
         if len(values) > 1:
             std = float(values.std(ddof=1))
             if entry["std"] is None or not _close(entry["std"], std):
-                problem("std", f"is {entry['std']} but the per-seed scores' sample std (ddof=1) is {std!r}")
+                problem(
+                    "std", f"is {entry['std']} but the per-seed scores' sample std (ddof=1) is {std!r}"
+                )
         elif entry["std"] is not None:
             problem("std", "must be null with one seed (the sample std is undefined)")
     if provenance["kind"] == "measured":
@@ -216,7 +232,10 @@ def _entry_problems(entry: dict[str, Any], at: str, data: dict[str, Any]) -> lis
         if scores is not None and run_seeds != sorted(s["seed"] for s in scores):
             problem("provenance.runs", f"run seeds {run_seeds} are not the per-seed scores' seeds")
         evaluation = entry["evaluation"]
-        if evaluation["episodes"] != WRAPPER_SETTINGS["eval_episodes"] or not evaluation["deterministic"]:
+        if (
+            evaluation["episodes"] != WRAPPER_SETTINGS["eval_episodes"]
+            or not evaluation["deterministic"]
+        ):
             problem(
                 "evaluation",
                 f"measured entries follow the protocol: {WRAPPER_SETTINGS['eval_episodes']} deterministic episodes",
@@ -258,11 +277,17 @@ def load_leaderboard(path: str | Path) -> dict[str, Any]:
     try:
         size = path.stat().st_size
     except OSError as error:
-        raise LeaderboardInvalid(source, [LeaderboardProblem("$", f"cannot read the file: {error}")]) from None
+        raise LeaderboardInvalid(
+            source, [LeaderboardProblem("$", f"cannot read the file: {error}")]
+        ) from None
     if size > MAX_FILE_BYTES:
         raise LeaderboardInvalid(
             source,
-            [LeaderboardProblem("$", f"file is {size} bytes; leaderboard files are at most {MAX_FILE_BYTES}")],
+            [
+                LeaderboardProblem(
+                    "$", f"file is {size} bytes; leaderboard files are at most {MAX_FILE_BYTES}"
+                )
+            ],
         )
     try:
         text = path.read_text(encoding="utf-8")

@@ -62,7 +62,11 @@ def test_render_gives_table_1_exactly(reference):
         cells = _cells(markdown, f"{block['env_steps'] // 1000}k")
         for task, score in block["scores"].items():
             cell = cells[(f"{block['agent']} [pisac-paper]", task)]
-            assert re.match(rf"^{score['mean']} ± {score['std']}( \(\d+\))?$", cell), (block["agent"], task, cell)
+            assert re.match(rf"^{score['mean']} ± {score['std']}( \(\d+\))?$", cell), (
+                block["agent"],
+                task,
+                cell,
+            )
             checked += 1
     assert {b["agent"] for b in published["entries"] if b["source"] == "pisac-paper"} == {
         "PI-SAC", "CURL", "DrQ", "SLAC"
@@ -88,7 +92,9 @@ def test_every_published_entry_is_in_the_reference(reference):
 
 @pytest.mark.skipif(not SHARED.exists(), reason=f"the source files are not here ({SHARED})")
 def test_reference_is_rebuilt_from_its_sources(tmp_path):
-    assert main(["leaderboard", "reference", "--source", str(SHARED), "-o", str(tmp_path / "r.json")]) == 0
+    assert (
+        main(["leaderboard", "reference", "--source", str(SHARED), "-o", str(tmp_path / "r.json")]) == 0
+    )
     assert json.loads((tmp_path / "r.json").read_text()) == json.loads(REFERENCE.read_text())
 
 
@@ -97,7 +103,11 @@ def test_drq_planet_entry_against_the_csv(reference):
     """Per-seed scores: the nearest evaluation at or before 100k env steps, straight from the CSV."""
     import csv
 
-    rows = [r for r in csv.DictReader((SHARED / "drq_dmc_planet_bench.csv").open()) if r["env"] == "cartpole_swingup"]
+    rows = [
+        r
+        for r in csv.DictReader((SHARED / "drq_dmc_planet_bench.csv").open())
+        if r["env"] == "cartpole_swingup"
+    ]
     expected = {}
     for r in rows:
         step, seed = int(r["step"]), int(r["seed"])
@@ -134,19 +144,29 @@ def test_aggregates_by_hand():
 
 def test_aggregates_equal_rliable_directly(reference):
     matrices = score_matrices(
-        reference["entries"], 100_000, agents=["DrQ [drq-planet-bench]", "DrQ [drq-dreamer-bench]"],
+        reference["entries"],
+        100_000,
+        agents=["DrQ [drq-planet-bench]", "DrQ [drq-dreamer-bench]"],
     )
     ours = aggregate_intervals(matrices, reps=500, seed=3)
 
     def direct(x):
         return np.array(
-            [metrics.aggregate_iqm(x), metrics.aggregate_mean(x), metrics.aggregate_median(x), metrics.aggregate_optimality_gap(x)]
+            [
+                metrics.aggregate_iqm(x),
+                metrics.aggregate_mean(x),
+                metrics.aggregate_median(x),
+                metrics.aggregate_optimality_gap(x),
+            ]
         )
 
     np.random.seed(3)  # rliable's bootstrap draws from NumPy's global generator
     with pytest.warns(FutureWarning):
         points, intervals = rly.get_interval_estimates(
-            {a: m.scores for a, m in matrices.items()}, direct, reps=500, random_state=np.random.RandomState(3)
+            {a: m.scores for a, m in matrices.items()},
+            direct,
+            reps=500,
+            random_state=np.random.RandomState(3),
         )
     for agent, estimate in ours.items():
         for i, name in enumerate(["IQM", "Mean", "Median", "Optimality gap"]):
@@ -170,14 +190,20 @@ def test_iqm_of_drq_planet_per_seed_scores_at_100k(reference, capsys):
 
     assert iqm.point == pytest.approx(trim_mean(m.scores.reshape(-1), 0.25))
     assert iqm.low < iqm.point < iqm.high
-    print(f"IQM of DrQ's per-seed PlaNet scores at 100k: {iqm.point:.4f} [{iqm.low:.4f}, {iqm.high:.4f}]")
+    print(
+        f"IQM of DrQ's per-seed PlaNet scores at 100k: {iqm.point:.4f} [{iqm.low:.4f}, {iqm.high:.4f}]"
+    )
     assert main(["leaderboard", "aggregate", str(REFERENCE), "--agents", "DrQ [drq-planet-bench]"]) == 0
     out = capsys.readouterr().out
     assert f"| DrQ [drq-planet-bench] | 10 | {iqm.point:.3f} [" in out
 
 
 def test_compare_with_a_reported_baseline_states_the_caveat(reference):
-    (result,) = [r for r in compare(reference, "DrQ [drq-planet-bench]", "PI-SAC") if r.budget_env_steps == 100_000]
+    (result,) = [
+        r
+        for r in compare(reference, "DrQ [drq-planet-bench]", "PI-SAC")
+        if r.budget_env_steps == 100_000
+    ]
     assert result.baseline == "PI-SAC [pisac-paper]" and result.iqm_difference is None
     row = next(r for r in result.rows if r["task"] == "cheetah-run")
     assert row["difference"] == pytest.approx(row["agent_mean"] - 460)
@@ -197,7 +223,9 @@ def test_model_index_and_rliable_export(reference, tmp_path):
     index = model_index(reference, "PI-SAC [pisac-paper]")
     results = index["model-index"][0]["results"]
     assert len(results) == 13
-    cheetah = next(r for r in results if r["dataset"]["name"] == "dm_control cheetah-run (100000 env steps)")
+    cheetah = next(
+        r for r in results if r["dataset"]["name"] == "dm_control cheetah-run (100000 env steps)"
+    )
     assert cheetah["metrics"][0]["value"] == "460.00 +/- 93.00"
     out = tmp_path / "matrices.json"
     assert main(["leaderboard", "export", str(REFERENCE), "--agent", "DrQ-v2", "-o", str(out)]) == 0
