@@ -150,6 +150,7 @@ def _run_config(args: argparse.Namespace, agent: str, task: str, seed: int) -> R
         eval_workers=args.eval_workers,
         checkpoint_every_env_steps=args.checkpoint_every_env_steps,
         tensorboard=args.tensorboard,
+        max_wall_s=args.max_wall_s,
         video_env_steps=tuple(parse_env_steps(v) for v in args.video_env_steps),
         torch_threads=args.torch_threads,
     )
@@ -169,9 +170,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         print(f"pisac-bench: run {run_dir} failed: {error}", file=sys.stderr)
         return 1
     scores = ", ".join(f"{int(k) // 1000}k env steps: {v:.1f}" for k, v in summary["milestones"].items())
+    rate = summary.get("train_agent_steps_per_s_this_session")
     print(
-        f"run {run_dir}: {summary['status']} at {summary['env_steps']} env steps; last eval {summary['last_eval_mean_return']:.1f}"
+        f"run {run_dir}: {summary['status']} at {summary['env_steps']} env steps; "
+        f"last eval {summary['last_eval_mean_return']:.1f}"
         + (f"; {scores}" if scores else "")
+        + (f"; {rate:.3g} training agent steps/s" if rate else "")
+        + (f"\n{summary['reason']}" if summary.get("reason") else "")
     )
     return 0
 
@@ -256,6 +261,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--checkpoint-every-env-steps", type=int, default=10_000)
     p.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
+    p.add_argument(
+        "--max-wall-s",
+        type=float,
+        default=None,
+        help="stop (checkpointed, resumable) at the first episode end after this many seconds",
+    )
     p.add_argument(
         "--video-env-steps",
         nargs="*",

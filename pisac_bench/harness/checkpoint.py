@@ -52,6 +52,47 @@ def _to_tensors(value: Any) -> Any:
     return value
 
 
+def state_sha256(state: Any) -> str:
+    """A digest of a (nested) state dict: tensors and arrays by dtype, shape and bytes; keys sorted.
+
+    Equal for bit-identical weights and optimizer states, so two runs can be compared by it.
+
+    Example:
+        >>> a = {"w": torch.zeros(2), "step": 3}
+        >>> state_sha256(a) == state_sha256({"step": 3, "w": torch.zeros(2)})
+        True
+        >>> state_sha256(a) == state_sha256({"w": torch.ones(2), "step": 3})
+        False
+    """
+    digest = hashlib.sha256()
+
+    def visit(value: Any) -> None:
+        if isinstance(value, torch.Tensor):
+            value = value.detach().cpu()
+            if value.dtype == torch.bfloat16:
+                value = value.view(torch.int16)
+            value = value.contiguous().numpy()
+        if isinstance(value, np.ndarray):
+            digest.update(f"array {value.dtype} {value.shape};".encode())
+            digest.update(np.ascontiguousarray(value).tobytes())
+        elif isinstance(value, dict):
+            digest.update(b"{")
+            for key in sorted(value, key=str):
+                digest.update(f"{key!r}:".encode())
+                visit(value[key])
+            digest.update(b"}")
+        elif isinstance(value, (list, tuple)):
+            digest.update(b"[")
+            for item in value:
+                visit(item)
+            digest.update(b"]")
+        else:
+            digest.update(f"{value!r};".encode())
+
+    visit(state)
+    return digest.hexdigest()
+
+
 def save_checkpoint(directory: Path, state: dict[str, Any], frames: np.ndarray) -> None:
     """Write a checkpoint to ``directory`` atomically (see the module docstring)."""
     tmp = directory.with_name(directory.name + ".tmp")

@@ -51,6 +51,7 @@ NOT_IDENTITY = (
     "checkpoint_every_env_steps",
     "metrics_every_updates",
     "torch_threads",
+    "max_wall_s",
 )
 
 
@@ -96,6 +97,9 @@ class RunConfig:
     measured 13x slower here."""
     tensorboard: bool = False
     """Also log metrics and evaluations to run_dir/tensorboard (needs the tensorboard package)."""
+    max_wall_s: float | None = None
+    """Stop at the first episode end after this many seconds of this session, checkpointed; the
+    run stays ``running`` and the same command continues it (for time-limited jobs)."""
     video_env_steps: tuple[int, ...] = ()
     """Evaluation points (env steps) at which to record one episode as MP4 (needs opencv)."""
 
@@ -144,6 +148,8 @@ def resolve_run(
     _positive(config.checkpoint_every_env_steps, "checkpoint_every_env_steps")
     _positive(config.metrics_every_updates, "metrics_every_updates")
     _positive(config.replay_capacity, "replay_capacity")
+    if config.max_wall_s is not None and not config.max_wall_s > 0:
+        raise ValueError(f"max_wall_s must be > 0 seconds, got {config.max_wall_s!r}")
     if config.pretrain_updates is not None:
         _positive(config.pretrain_updates, "pretrain_updates", allow_zero=True)
 

@@ -35,6 +35,7 @@ from pisac_bench.harness.checkpoint import (
     has_checkpoint,
     load_checkpoint,
     save_checkpoint,
+    state_sha256,
 )
 from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
 from pisac_bench.harness.evaluation import EvalWorkerPool, evaluate_sequential
@@ -165,6 +166,8 @@ class _Run:
         self.writer: Any = None
         self.last_eval_return = math.nan
         self.started = time.time()
+        self.stopped_reason: str | None = None
+        self.last_saved_env_steps = -1
         # This session's wall time of the training agent steps (act, env step, store, updates;
         # after the collection) and of the evaluations.
         self.timing = {"train_agent_steps": 0, "train_wall_s": 0.0, "eval_wall_s": 0.0}
@@ -226,6 +229,7 @@ class _Run:
     # ------------------------------------------------------------ checkpoints
     def save(self) -> None:
         self.flush_metrics()
+        self.last_saved_env_steps = self.state.env_steps
         task_random = self.task_random.get_state()
         state = {
             "loop": dataclasses.asdict(self.state),
@@ -421,6 +425,15 @@ class _Run:
                     while self.state.next_checkpoint_env_steps <= self.state.env_steps:
                         self.state.next_checkpoint_env_steps += self.config.checkpoint_every_env_steps
                     self.save()
+                limit = self.config.max_wall_s
+                if done and not at_end and limit is not None and time.time() - self.started > limit:
+                    if self.state.env_steps != self.last_saved_env_steps:
+                        self.save()
+                    self.stopped_reason = (
+                        f"stopped at the wall-time limit of {limit:g} s at {self.state.env_steps} env "
+                        "steps (checkpointed); run the same command again to continue"
+                    )
+                    break
         finally:
             bar.close()
         self.flush_metrics()
@@ -515,7 +528,11 @@ def train(config: RunConfig, run_dir: str | Path, *, progress: bool | None = Non
             raise TrainingFailed(reason) from error
         record.write_evals(run.evals)
         record.write_metrics(run.metric_lines)
-        summary = run.summary("finished")
+        if run.stopped_reason is not None:
+            summary = run.summary("running", run.stopped_reason)
+        else:
+            summary = run.summary("finished")
+            summary["agent_state_sha256"] = state_sha256(run.agent.state_dict())
         record.write_summary(summary)
         return summary
     finally:

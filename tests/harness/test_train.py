@@ -207,3 +207,17 @@ def test_tensorboard_logs_evaluations(tmp_path):
     evals = RunRecord(tmp_path / "run").evals()
     logged = [(e.step, e.value) for e in events.Scalars("eval/mean_return")]
     assert logged == [(e["env_steps"], pytest.approx(e["mean_return"], rel=1e-6)) for e in evals]
+
+
+def test_wall_time_limit_stops_checkpointed_and_the_rerun_continues(tmp_path):
+    expected = train(_config(), tmp_path / "whole")
+    stopped = train(_config(max_wall_s=1e-3), tmp_path / "cut")
+    assert stopped["status"] == "running" and "wall-time limit" in stopped["reason"]
+    assert stopped["env_steps"] == 1000  # the first episode end (1000 env steps)
+    assert "agent_state_sha256" not in stopped
+    resumed = train(_config(), tmp_path / "cut")
+    assert resumed["status"] == "finished"
+    assert RunRecord(tmp_path / "cut").evals() == RunRecord(tmp_path / "whole").evals()
+    assert resumed["agent_state_sha256"] == expected["agent_state_sha256"]
+    with pytest.raises(ValueError, match="max_wall_s must be > 0"):
+        train(_config(max_wall_s=0), tmp_path / "bad")
