@@ -1,0 +1,164 @@
+"""Reproducibility on CPU (``tox -e repro``, marker ``repro``): determinism, a golden record, the
+protocol hash.
+
+- Determinism: the same seeded short runs (state-sac; sac and pisac from pixels at a tiny budget) run
+  twice give identical records: every evaluation return and the digest of the final agent state.
+- Golden record: ``tests/repro/golden/`` holds the record of a short seeded state-sac run; a fresh run
+  of :data:`GOLDEN` must reproduce its evaluations and final-state digest exactly. A mismatch prints
+  what differs and the package versions behind each side. Regenerate it (after a deliberate change,
+  and say so in the changelog) with ``python -m tests.repro.test_repro --regenerate``.
+- The protocol hash is the one of protocol 1.0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.train import train
+from pisac_bench.tasks import PROTOCOL_VERSION, protocol_hash
+
+pytestmark = pytest.mark.repro
+
+GOLDEN_DIR = Path(__file__).parent / "golden" / "state-sac-cartpole-swingup"
+#: The golden run: 8000 env steps of state-sac on cartpole-swingup (2000 agent steps, 1000 of them
+#: random collection, 2000 gradient steps at batch 64), 4 evaluations of 3 episodes.
+GOLDEN = RunConfig(
+    agent="state-sac",
+    task="cartpole-swingup",
+    seed=7,
+    budget_env_steps=8000,
+    device="cpu",
+    agent_config={"batch_size": 64},
+    eval_every_env_steps=2000,
+    eval_episodes=3,
+    eval_workers=0,
+    torch_threads=1,
+)
+#: The short pixel runs of the determinism check (about a minute each on 2 CPU cores).
+PIXEL_RUNS = {
+    "sac": RunConfig(
+        agent="sac",
+        task="cartpole-swingup",
+        seed=3,
+        budget_env_steps=1200,
+        device="cpu",
+        agent_config={"batch_size": 16},
+        initial_collect_agent_steps=200,
+        eval_every_env_steps=1000,
+        eval_episodes=1,
+        eval_workers=0,
+        torch_threads=1,
+    ),
+}
+PIXEL_RUNS["pisac"] = dataclasses.replace(PIXEL_RUNS["sac"], agent="pisac", pretrain_updates=5)
+PIXEL_RUNS["state-sac"] = dataclasses.replace(GOLDEN, seed=11, budget_env_steps=6000)
+
+
+def record_differences(expected_dir: Path, actual_dir: Path) -> list[str]:
+    """What differs between two run records: evaluations, final-state digest, and the versions."""
+    expected, actual = RunRecord(expected_dir), RunRecord(actual_dir)
+    out = []
+    exp_evals, act_evals = expected.evals(), actual.evals()
+    if [e["env_steps"] for e in exp_evals] != [e["env_steps"] for e in act_evals]:
+        out.append(
+            f"evaluation points: expected {[e['env_steps'] for e in exp_evals]}, "
+            f"got {[e['env_steps'] for e in act_evals]}"
+        )
+    for exp, act in zip(exp_evals, act_evals, strict=False):
+        if exp["returns"] != act["returns"]:
+            out.append(
+                f"returns at {exp['env_steps']} env steps: expected {exp['returns']}, got {act['returns']}"
+            )
+    exp_digest = expected.summary().get("agent_state_sha256")
+    act_digest = actual.summary().get("agent_state_sha256")
+    if exp_digest != act_digest:
+        out.append(f"final agent state sha256: expected {exp_digest}, got {act_digest}")
+    exp_config, act_config = expected.config(), actual.config()
+    if exp_config["identity"] != act_config["identity"]:
+        keys = sorted(set(exp_config["identity"]) | set(act_config["identity"]))
+        changed = {
+            k: (exp_config["identity"].get(k), act_config["identity"].get(k))
+            for k in keys
+            if exp_config["identity"].get(k) != act_config["identity"].get(k)
+        }
+        out.append(f"run settings (expected, got): {changed}")
+    if out:
+        out.append(f"versions of the expected record: {exp_config['versions']}")
+        out.append(f"versions of this run:            {act_config['versions']}")
+    return out
+
+
+def _run_twice(config: RunConfig, tmp_path: Path) -> tuple[Path, Path]:
+    first, second = tmp_path / "first", tmp_path / "second"
+    train(config, first, progress=False)
+    train(config, second, progress=False)
+    return first, second
+
+
+@pytest.mark.parametrize("name", ["state-sac", "sac", "pisac"])
+def test_same_seed_twice_gives_identical_records(name, tmp_path):
+    first, second = _run_twice(PIXEL_RUNS[name], tmp_path)
+    differences = record_differences(first, second)
+    assert not differences, "\n".join(differences)
+    assert RunRecord(first).summary()["agent_state_sha256"]
+    assert RunRecord(first).metrics() == RunRecord(second).metrics()
+
+
+def test_golden_record_is_reproduced(tmp_path):
+    assert (GOLDEN_DIR / "evals.json").exists(), f"no golden record in {GOLDEN_DIR}; regenerate it"
+    train(GOLDEN, tmp_path / "run", progress=False)
+    differences = record_differences(GOLDEN_DIR, tmp_path / "run")
+    assert not differences, "the golden record was not reproduced:\n" + "\n".join(differences)
+
+
+def test_a_changed_seed_or_hyperparameter_is_caught(tmp_path):
+    """The comparison fails, with a readable diff, when the golden run's settings change."""
+    for name, config in {
+        "seed": dataclasses.replace(GOLDEN, seed=GOLDEN.seed + 1, budget_env_steps=6000),
+        "batch_size": dataclasses.replace(
+            GOLDEN, agent_config={"batch_size": 32}, budget_env_steps=6000
+        ),
+    }.items():
+        train(config, tmp_path / name, progress=False)
+        differences = record_differences(GOLDEN_DIR, tmp_path / name)
+        text = "\n".join(differences)
+        assert (
+            "evaluation points: expected [0, 2000, 4000, 6000, 8000], got [0, 2000, 4000, 6000]" in text
+        )
+        # Training starts after the 1000-agent-step collection (4000 env steps).
+        assert "returns at 6000 env steps: expected" in text
+        assert f"'{name}'" in text or name in text  # the changed setting is named
+        assert "versions of the expected record:" in text
+
+
+def test_protocol_hash_is_stable():
+    assert PROTOCOL_VERSION == "1.0"
+    assert protocol_hash() == "ede7c2a2d8c6c668"
+
+
+def regenerate() -> None:
+    """Rewrite the golden record from a fresh run of :data:`GOLDEN` (config, evals, summary)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        train(GOLDEN, Path(tmp) / "run", progress=False)
+        GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
+        for name in ("config.json", "evals.json", "summary.json"):
+            shutil.copy(Path(tmp) / "run" / name, GOLDEN_DIR / name)
+    summary = json.loads((GOLDEN_DIR / "summary.json").read_text())
+    print(f"golden record written to {GOLDEN_DIR}: {summary['agent_state_sha256']}")
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--regenerate"]:
+        regenerate()
+    else:
+        sys.exit("usage: python -m tests.repro.test_repro --regenerate")
