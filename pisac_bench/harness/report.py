@@ -184,7 +184,8 @@ def plot_learning_curves(runs: Sequence[RunData], out_dir: str | Path) -> list[P
                 ]
             )
             mean = np.nanmean(curves, axis=0)
-            ax.plot(steps, mean, label=f"{agent} ({len(members)} seeds)")
+            n = len(members)
+            ax.plot(steps, mean, label=f"{agent} ({n} seed{'' if n == 1 else 's'})")
             if len(members) > 1:
                 std = np.nanstd(curves, axis=0, ddof=1)
                 ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
