@@ -32,6 +32,7 @@ __all__ = [
     "measured_entries",
     "merge_entries",
     "mean_std",
+    "scored_entry",
     "write_leaderboard",
 ]
 
@@ -64,6 +65,29 @@ def mean_std(values: list[float]) -> tuple[float, float | None]:
     """Mean and sample std (ddof=1; None for one value) of per-seed scores."""
     array = np.asarray(values, dtype=float)
     return float(array.mean()), (float(array.std(ddof=1)) if array.size > 1 else None)
+
+
+def scored_entry(
+    agent: dict[str, Any],
+    task: str,
+    budget_env_steps: int,
+    scores: list[dict[str, Any]],
+    provenance: dict[str, Any],
+    evaluation: dict[str, Any],
+) -> dict[str, Any]:
+    """A leaderboard entry with per-seed ``scores``; mean, std and count computed from them."""
+    mean, std = mean_std([s["score"] for s in scores])
+    return {
+        "agent": agent,
+        "task": task,
+        "budget_env_steps": budget_env_steps,
+        "scores": scores,
+        "mean": mean,
+        "std": std,
+        "n_seeds": len(scores),
+        "provenance": provenance,
+        "evaluation": evaluation,
+    }
 
 
 def _refusal(config: dict[str, Any], summary: dict[str, Any]) -> str | None:
@@ -126,23 +150,19 @@ def measured_entries(
                 {"seed": int(c["config"]["seed"]), "score": float(s["milestones"][str(budget)])}
                 for _, c, s in reached
             ]
-            mean, std = mean_std([s["score"] for s in scores])
             first = reached[0][1]
             entries.append(
-                {
-                    "agent": {
+                scored_entry(
+                    {
                         "name": agent_name or agent,
                         "version": first["versions"].get("pisac-bench", ""),
                         "source": first.get("agent_class", agent),
                         "config": json.loads(agent_config),
                     },
-                    "task": task,
-                    "budget_env_steps": budget,
-                    "scores": scores,
-                    "mean": mean,
-                    "std": std,
-                    "n_seeds": len(scores),
-                    "provenance": {
+                    task,
+                    budget,
+                    scores,
+                    {
                         "kind": "measured",
                         "protocol_hash": protocol_hash(),
                         "package_version": first["versions"].get("pisac-bench", ""),
@@ -159,12 +179,12 @@ def measured_entries(
                             for p, c, _ in reached
                         ],
                     },
-                    "evaluation": {
+                    {
                         "episodes": int(first["resolved"]["eval_episodes"]),
                         "deterministic": True,
                         "action_repeat": int(first["resolved"]["action_repeat"]),
                     },
-                }
+                )
             )
     return entries, refused
 

@@ -16,6 +16,15 @@ from pisac_bench.harness.records import atomic_write_text
 __all__ = ["add_leaderboard_parser"]
 
 
+def _emit(text: str, output: str | None) -> None:
+    """Write ``text`` atomically to ``output``, or print it when there is none."""
+    if output:
+        atomic_write_text(Path(output), text)
+        print(f"written {output}")
+    else:
+        print(text, end="")
+
+
 def _budget(text: str) -> int:
     from pisac_bench.harness.config import parse_env_steps
 
@@ -70,12 +79,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     data = load_leaderboard(args.file)
     if args.format == "md":
-        text = render_markdown(data)
-        if args.output:
-            atomic_write_text(Path(args.output), text)
-            print(f"written {args.output}")
-        else:
-            print(text, end="")
+        _emit(render_markdown(data), args.output)
         return 0
     if not args.output:
         raise ValueError("--format html needs -o OUT.html (the page and its PNG plots are files)")
@@ -157,12 +161,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
             }
         if not exported:
             raise ValueError("no per-seed scores to export for these agents and tasks")
-    text = json.dumps(exported, indent=1) + "\n"
-    if args.output:
-        atomic_write_text(Path(args.output), text)
-        print(f"written {args.output}")
-    else:
-        print(text, end="")
+    _emit(json.dumps(exported, indent=1) + "\n", args.output)
     return 0
 
 

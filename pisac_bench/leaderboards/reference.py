@@ -21,7 +21,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.leaderboards.build import empty_leaderboard, mean_std
+from pisac_bench.leaderboards.build import empty_leaderboard, scored_entry
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
 __all__ = ["AGENT_CODE", "build_reference", "task_name"]
@@ -137,7 +137,6 @@ def _per_seed(
                 scores.append(score)
             if not scores:
                 continue
-            mean, std = mean_std([s["score"] for s in scores])
             used = sorted({s.get("evaluated_env_steps", budget) for s in scores})
             notes = f"action repeat {repeat}."
             if used != [budget]:
@@ -146,23 +145,20 @@ def _per_seed(
                     f"{', '.join(map(str, used))} env steps, the nearest before it."
                 )
             entries.append(
-                {
-                    "agent": {"name": agent, "version": "", "source": _agent_code(agent)},
-                    "task": task,
-                    "budget_env_steps": budget,
-                    "scores": scores,
-                    "mean": mean,
-                    "std": std,
-                    "n_seeds": len(scores),
-                    "provenance": {
+                scored_entry(
+                    {"name": agent, "version": "", "source": _agent_code(agent)},
+                    task,
+                    budget,
+                    scores,
+                    {
                         "kind": "reported",
                         "source": source,
                         "citation": PER_SEED_SOURCES[source],
                         "table": PER_SEED_SOURCES[source].split(": ", 1)[1].split(" (")[0],
                         "notes": notes,
                     },
-                    "evaluation": {"episodes": 10, "deterministic": True, "action_repeat": repeat},
-                }
+                    {"episodes": 10, "deterministic": True, "action_repeat": repeat},
+                )
             )
     return entries
 
