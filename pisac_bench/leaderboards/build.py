@@ -189,8 +189,13 @@ def measured_entries(
     return entries, refused
 
 
-def merge_entries(data: dict[str, Any], entries: list[dict[str, Any]]) -> dict[str, Any]:
-    """``data`` with ``entries`` appended; refuses another protocol or a duplicate entry."""
+def merge_entries(
+    data: dict[str, Any], entries: list[dict[str, Any]], *, replace: bool = False
+) -> dict[str, Any]:
+    """``data`` with ``entries`` added; refuses another protocol and duplicate entries.
+
+    With ``replace``, a new entry takes the place of the old one with the same key instead.
+    """
     problems = []
     if data["protocol"]["hash"] != protocol_hash():
         problems.append(
@@ -200,22 +205,25 @@ def merge_entries(data: dict[str, Any], entries: list[dict[str, Any]]) -> dict[s
                 f"not this package's {PROTOCOL_VERSION} ({protocol_hash()}): protocols cannot be mixed",
             )
         )
-    existing = {entry_key(e): i for i, e in enumerate(data["entries"])}
+    merged_entries = list(data["entries"])
+    existing = {entry_key(e): i for i, e in enumerate(merged_entries)}
     for entry in entries:
         key = entry_key(entry)
-        if key in existing:
+        if key not in existing:
+            merged_entries.append(entry)
+        elif replace:
+            merged_entries[existing[key]] = entry
+        else:
             problems.append(
                 LeaderboardProblem(
                     f"$.entries[{existing[key]}]",
                     f"already holds {key[0]} {key[1]} on {key[3]} at {key[4]} env steps; "
-                    "remove it first to replace it",
+                    "pass --replace to replace it",
                 )
             )
     if problems:
         raise LeaderboardInvalid("the merge", problems)
-    merged = dict(data)
-    merged["entries"] = [*data["entries"], *entries]
-    return merged
+    return {**data, "entries": merged_entries}
 
 
 def write_leaderboard(data: dict[str, Any], path: str | Path) -> None:

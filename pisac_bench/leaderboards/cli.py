@@ -49,7 +49,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         print(f"skipped {path}: {reason}")
     if not entries:
         raise ValueError("no run record reached a milestone (100k or 500k env steps): nothing to build")
-    merged = merge_entries(base, entries)
+    merged = merge_entries(base, entries, replace=args.replace)
     write_leaderboard(merged, out)
     action = "merged into" if base["entries"] else "written to"
     print(f"{len(entries)} measured entries {action} {out} ({len(merged['entries'])} entries in all)")
@@ -73,11 +73,28 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
-def _cmd_render(args: argparse.Namespace) -> int:
-    from pisac_bench.leaderboards.render import render_html, render_markdown
+def _load_with(path: str, others: list[str] | None) -> dict[str, Any]:
+    """The leaderboard at ``path``, with the entries and sources of ``others`` beside its own.
+
+    Each file is validated on its own; the combination is shown, never written.
+    """
     from pisac_bench.leaderboards.validate import load_leaderboard
 
-    data = load_leaderboard(args.file)
+    data = load_leaderboard(path)
+    for other in others or []:
+        extra = load_leaderboard(other)
+        data = {
+            **data,
+            "sources": {**data.get("sources", {}), **extra.get("sources", {})},
+            "entries": [*data["entries"], *extra["entries"]],
+        }
+    return data
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.render import render_html, render_markdown
+
+    data = _load_with(args.file, args.with_files)
     if args.format == "md":
         _emit(render_markdown(data), args.output)
         return 0
@@ -122,9 +139,8 @@ def _cmd_aggregate(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from pisac_bench.leaderboards.compare import compare, format_comparison
-    from pisac_bench.leaderboards.validate import load_leaderboard
 
-    data = load_leaderboard(args.file)
+    data = _load_with(args.file, args.with_files)
     print(format_comparison(compare(data, args.agent, args.baseline, reps=args.reps)), end="")
     return 0
 
@@ -191,6 +207,9 @@ def add_leaderboard_parser(sub: Any) -> None:
     p.add_argument(
         "--agent-name", default=None, help="name of the agent in the entries (default: the run's)"
     )
+    p.add_argument(
+        "--replace", action="store_true", help="replace entries of the same agent, task and budget"
+    )
     p.add_argument("--description", default=None, help="description of a new file")
     p.set_defaults(func=_cmd_build)
 
@@ -207,8 +226,19 @@ def add_leaderboard_parser(sub: Any) -> None:
             help="tasks to aggregate over (default: the six PlaNet tasks)",
         )
 
+    def with_files(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--with",
+            dest="with_files",
+            nargs="*",
+            default=None,
+            metavar="FILE",
+            help="other leaderboards to show beside it (e.g. leaderboards/reference.json)",
+        )
+
     p = cmds.add_parser("render", help="Markdown table, or an HTML page with plots")
     p.add_argument("file")
+    with_files(p)
     p.add_argument("--format", choices=["md", "html"], default="md")
     p.add_argument("-o", "--output", default=None, help="output file (md: default stdout)")
     p.add_argument("--runs", nargs="*", default=None, help="run records for learning curves (html)")
@@ -226,6 +256,7 @@ def add_leaderboard_parser(sub: Any) -> None:
 
     p = cmds.add_parser("compare", help="an agent against a baseline (default PI-SAC)")
     p.add_argument("file")
+    with_files(p)
     p.add_argument("--agent", required=True)
     p.add_argument("--baseline", default="PI-SAC")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")

@@ -70,17 +70,15 @@ def test_render_markdown(board, capsys):
     assert re.search(rf"\| {LABEL} \| {entry['mean']:.1f} ± {entry['std']:.1f} \(2\) \|", out), out
 
 
-def test_compare_against_pisac(board, tmp_path, capsys):
-    merged = tmp_path / "merged.json"
-    shutil.copy(REFERENCE, merged)
-    # The measured entries beside the reference ones, then the comparison.
-    data = json.loads(merged.read_text())
-    data["entries"] += load_leaderboard(board)["entries"]
-    merged.write_text(json.dumps(data))
-    assert main(["leaderboard", "compare", str(merged), "--agent", LABEL]) == 0
+def test_compare_against_pisac(board, capsys):
+    # The measured entries beside the reference ones (--with), then the comparison.
+    assert main(["leaderboard", "compare", str(board), "--with", str(REFERENCE), "--agent", LABEL]) == 0
     out = capsys.readouterr().out
     assert f"## {LABEL} vs PI-SAC [pisac-paper] at 100k env steps" in out
     assert "| cartpole-swingup |" in out and "known only by published mean ± std" in out
+    assert main(["leaderboard", "render", str(board), "--with", str(REFERENCE)]) == 0
+    out = capsys.readouterr().out
+    assert f"| {LABEL} | " in out and "| State SAC [curl-icml] | 835 ± 22 |" in out
 
 
 def test_merge_refuses_duplicates_and_keeps_the_file(board, runs, capsys):
@@ -88,6 +86,14 @@ def test_merge_refuses_duplicates_and_keeps_the_file(board, runs, capsys):
     assert main(["leaderboard", "build", str(runs), "-o", str(board), "--agent-name", LABEL]) == 2
     assert "already holds" in capsys.readouterr().err
     assert board.read_bytes() == before
+    # With --replace the rebuilt entry takes the old one's place.
+    copy = board.with_name("replaced.json")
+    shutil.copy(board, copy)
+    assert (
+        main(["leaderboard", "build", str(runs), "-o", str(copy), "--agent-name", LABEL, "--replace"])
+        == 0
+    )
+    assert load_leaderboard(copy)["entries"] == load_leaderboard(board)["entries"]
 
 
 def test_merge_refuses_another_protocol(board, runs, tmp_path, capsys):
