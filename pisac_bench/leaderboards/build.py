@@ -135,6 +135,15 @@ def measured_entries(
         groups[key].append((path, config, summary))
     if refused and not skip_refused:
         raise BuildRefused(refused)
+    options: dict[tuple[str, str], list[str]] = defaultdict(list)
+    for agent, agent_config, task in groups:
+        options[(agent, task)].append(agent_config)
+    for (agent, task), configs in options.items():
+        if len(configs) > 1:
+            raise ValueError(
+                f"runs of {agent} on {task} with different agent options ({' and '.join(configs)}) "
+                "would be one leaderboard row: build each set separately, naming it with --agent-name"
+            )
     entries = []
     for (agent, agent_config, task), runs in sorted(groups.items()):
         seeds = [int(c["config"]["seed"]) for _, c, _ in runs]

@@ -185,23 +185,15 @@ def _plot_aggregates(
     from rliable import library as rly
     from rliable import plot_utils
 
-    entries = [e for e in data["entries"] if e["task"] in tasks and e["scores"] is not None]
-    agents = sorted(
-        {
-            agent_label(e)
-            for e in entries
-            if e["budget_env_steps"] == budget
-            and all(
-                any(
-                    agent_label(o) == agent_label(e)
-                    and o["task"] == t
-                    and o["budget_env_steps"] == budget
-                    for o in entries
-                )
-                for t in tasks
-            )
-        }
-    )
+    entries = [
+        e
+        for e in data["entries"]
+        if e["task"] in tasks and e["scores"] is not None and e["budget_env_steps"] == budget
+    ]
+    tasks_of: dict[str, set[str]] = {}
+    for entry in entries:
+        tasks_of.setdefault(agent_label(entry), set()).add(entry["task"])
+    agents = sorted(a for a, have in tasks_of.items() if have >= set(tasks))
     if not agents:
         return []
     matrices = score_matrices(entries, budget, agents=agents, tasks=list(tasks))

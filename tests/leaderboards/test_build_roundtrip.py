@@ -5,6 +5,7 @@ random agent from states, so that they reach the 100k milestone: about 2 minutes
 in parallel. Refusals use short off-protocol runs.
 """
 
+import dataclasses
 import json
 import re
 import shutil
@@ -206,3 +207,29 @@ def test_html_page_in_headless_chromium(board, runs, tmp_path):
         if cells:
             values.append(float(cells[column]))
     assert values == sorted(values, reverse=True) and len(values) > 10
+
+
+def test_runs_with_different_agent_options_need_separate_names(tmp_path):
+    for batch_size in (8, 16):
+        config = RunConfig(
+            agent=AGENT, task="cartpole-swingup", seed=0, budget_env_steps=100_000,
+            agent_config={"batch_size": batch_size},
+        )  # fmt: skip
+        record = RunRecord(tmp_path / f"b{batch_size}")
+        record.dir.mkdir()
+        # A finished on-protocol record, as train writes it, without running 100k env steps.
+        from pisac_bench.tasks import PROTOCOL_VERSION, protocol_hash
+
+        record.write_config(
+            {
+                "identity": config.identity(),
+                "config": dataclasses.asdict(config),
+                "resolved": {"eval_episodes": 10, "action_repeat": 4},
+                "protocol": {"version": PROTOCOL_VERSION, "hash": protocol_hash()},
+                "off_protocol_reasons": [],
+                "versions": {"pisac-bench": "0.1.0"},
+            }
+        )
+        record.write_summary({"status": "finished", "milestones": {"100000": 1.0}})
+    with pytest.raises(ValueError, match="different agent options"):
+        measured_entries([tmp_path])
