@@ -199,7 +199,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     )
     failed = [r for r in results if r.outcome == "failed"]
     skipped = sum(r.outcome == "skipped" for r in results)
-    print(f"{len(results) - len(failed)} of {len(results)} runs done ({skipped} skipped as finished)")
+    stopped = sum(r.outcome == "stopped" for r in results)
+    done = len(results) - len(failed) - stopped
+    print(
+        f"{done} of {len(results)} runs done ({skipped} skipped as finished)"
+        + (
+            f"; {stopped} stopped at their wall-time limit: re-run the sweep to continue"
+            if stopped
+            else ""
+        )
+    )
     finished = [r.run_dir for r in results if r.outcome != "failed"]
     if finished and not args.no_report:
         out = Path(args.root) / "report"

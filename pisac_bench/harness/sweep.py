@@ -34,7 +34,9 @@ def default_run_dir(root: str | Path, agent: str, task: str, seed: int) -> Path:
 
 @dataclass
 class SweepResult:
-    """What happened to one run of a sweep: finished, skipped (already finished) or failed."""
+    """What happened to one run of a sweep: finished, skipped (already finished), stopped (at its
+    wall-time limit, checkpointed: re-run the sweep to continue it) or failed.
+    """
 
     agent: str
     task: str
@@ -75,6 +77,8 @@ def _run_one(config: RunConfig, run_dir: str) -> SweepResult:
         return SweepResult(*base, "failed", f"{type(error).__name__}: {error}")
     if was_finished and summary.get("budget_env_steps") == config.budget_env_steps:
         return SweepResult(*base, "skipped", "already finished")
+    if summary.get("status") != "finished":
+        return SweepResult(*base, "stopped", str(summary.get("reason")))
     milestones = ", ".join(f"{k}: {v:.1f}" for k, v in summary.get("milestones", {}).items())
     return SweepResult(*base, "finished", milestones)
 

@@ -72,3 +72,12 @@ def test_ray_backend_runs_the_same_grid(tmp_path):
 def test_unknown_backend(tmp_path):
     with pytest.raises(ValueError, match="backend must be"):
         run_sweep(_plan(tmp_path), backend="slurm")
+
+
+def test_a_run_stopped_at_its_wall_time_limit_is_reported_as_stopped(tmp_path):
+    import dataclasses
+
+    template = dataclasses.replace(TEMPLATE, max_wall_s=1e-3)
+    plan = plan_sweep([AGENT], ["cartpole-swingup"], [0], template, tmp_path)
+    (result,) = run_sweep(plan, backend="local", workers=1)
+    assert result.outcome == "stopped" and "wall-time limit" in result.detail
