@@ -34,8 +34,10 @@ def default_run_dir(root: str | Path, agent: str, task: str, seed: int) -> Path:
 
 @dataclass
 class SweepResult:
-    """What happened to one run of a sweep: finished, skipped (already finished), stopped (at its
-    wall-time limit, checkpointed: re-run the sweep to continue it) or failed.
+    """What happened to one run of a sweep.
+
+    ``outcome`` is finished, skipped (already finished), stopped (at its wall-time limit,
+    checkpointed: re-run the sweep to continue it) or failed.
     """
 
     agent: str
