@@ -149,7 +149,7 @@ def format_report(runs: Sequence[RunData]) -> str:
         )
     lines.append("")
     lines.append(
-        "Scores: mean return of the 10 evaluation episodes at exactly that env step; mean ± std (ddof=1) over seeds."
+        "Scores: mean return of the evaluation episodes (protocol: 10) at exactly that env step; mean ± std (ddof=1) over seeds."
     )
     failed = [r for r in runs if r.status == "failed"]
     if failed:
