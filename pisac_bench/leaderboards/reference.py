@@ -185,6 +185,15 @@ def _drqv2_rows(directory: Path) -> list[tuple[str, str, int, float]]:
 def build_reference(reference_dir: str | Path) -> dict[str, Any]:
     """The reference leaderboard built from the files in ``reference_dir``."""
     root = Path(reference_dir)
+    needed = [
+        "published_scores.json",
+        "drq_dmc_planet_bench.csv",
+        "drq_dmc_dreamer_bench.csv",
+        "drqv2_curves",
+    ]
+    missing = [name for name in needed if not (root / name).exists()]
+    if missing:
+        raise ValueError(f"{root} lacks {', '.join(missing)}: give the directory of the reference files")
     published = json.loads((root / "published_scores.json").read_text())
     data = empty_leaderboard(
         "Reference entries: published tables (mean ± std as printed) and per-seed result files of "

@@ -293,6 +293,10 @@ def load_leaderboard(path: str | Path) -> dict[str, Any]:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as error:
         raise LeaderboardInvalid(source, [LeaderboardProblem("$", f"not UTF-8 text: {error}")]) from None
+    except OSError as error:
+        raise LeaderboardInvalid(
+            source, [LeaderboardProblem("$", f"cannot read the file: {error}")]
+        ) from None
     data = _parse(text, source)
     problems = validate_data(data)
     if problems:

@@ -255,6 +255,16 @@ def test_huge_file_is_refused_before_parsing(tmp_path, capsys):
     assert f"$: file is {MAX_FILE_BYTES + 1} bytes" in capsys.readouterr().out
 
 
+def test_unreadable_inputs(tmp_path, capsys):
+    (tmp_path / "binary.json").write_bytes(b"\xff\xfe{}")
+    assert main(["leaderboard", "validate", str(tmp_path / "binary.json")]) == 2
+    assert "$: not UTF-8 text" in capsys.readouterr().out
+    assert main(["leaderboard", "validate", str(tmp_path)]) == 2  # a directory
+    assert "$: cannot read the file" in capsys.readouterr().out
+    assert main(["leaderboard", "validate", str(tmp_path / "missing.json")]) == 2
+    assert "$: cannot read the file" in capsys.readouterr().out
+
+
 def test_render_and_compare_refuse_a_bad_file(tmp_path, capsys):
     target = tmp_path / "board.json"
     target.write_text(json.dumps(valid())[:-10])
