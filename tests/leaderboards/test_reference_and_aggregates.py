@@ -231,3 +231,9 @@ def test_model_index_and_rliable_export(reference, tmp_path):
     assert main(["leaderboard", "export", str(REFERENCE), "--agent", "DrQ-v2", "-o", str(out)]) == 0
     exported = json.loads(out.read_text())
     assert np.array(exported["100000"]["DrQ-v2 [drqv2-curves]"]["scores"]).shape[1] == 9
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "leaderboards").glob("*.json")), ids=lambda p: p.name)
+def test_every_committed_leaderboard_validates(path):
+    data = load_leaderboard(path)
+    assert data["entries"]
