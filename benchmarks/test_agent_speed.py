@@ -44,14 +44,23 @@ def state_buffer():
     return _filled((5,), np.float32, 1, 2000)
 
 
-PRECISIONS = {"fp32": {}, "bf16": {"bf16": True}, "bf16-cl": {"bf16": True, "channels_last": True}}
+PRECISIONS = {
+    "fp32": {},
+    "bf16": {"bf16": True},
+    "bf16-cl": {"bf16": True, "channels_last": True},
+    # torch.compile of the encoder's input scaling and FRN+TLU layers (compiled in the warm-up)
+    "fp32-compiled": {"compile_encoder": True},
+    "bf16-cl-compiled": {"bf16": True, "channels_last": True, "compile_encoder": True},
+}
+ENCODER_ONLY = ("channels_last", "compile_encoder")
 
 
 def _agent(name, precision):
     space = STATES if name == "state-sac" else PIXELS
     options = dict(PRECISIONS[precision])
     if name == "state-sac":
-        options.pop("channels_last", None)
+        for key in ENCODER_ONLY:
+            options.pop(key, None)
     return make_agent(name, space, ACTIONS, seed=0, device="cpu", **options)
 
 
@@ -62,7 +71,7 @@ def _update(agent, batch):
 @pytest.mark.parametrize("precision", list(PRECISIONS))
 @pytest.mark.parametrize("name", ["state-sac", "sac", "pisac"])
 def test_update_time(benchmark, name, precision, pixel_buffer, state_buffer):
-    if name == "state-sac" and precision == "bf16-cl":
+    if name == "state-sac" and any(k in PRECISIONS[precision] for k in ENCODER_ONLY):
         pytest.skip("no conv encoder")
     benchmark.group = f"update-{name}"
     agent = _agent(name, precision)
@@ -93,16 +102,16 @@ def test_pisac_over_sac_ratio(benchmark, precision, pixel_buffer):
     benchmark.pedantic(_update, args=(sac, batch), rounds=1, iterations=1)
 
 
-@pytest.mark.parametrize("precision", ["bf16", "bf16-cl"])
+@pytest.mark.parametrize("precision", [p for p in PRECISIONS if p != "fp32"])
 @pytest.mark.parametrize("name", ["sac", "pisac"])
-def test_bf16_losses_against_fp32(benchmark, name, precision, pixel_buffer):
-    """The first update's losses in bf16 and fp32 from the same weights and batch."""
-    benchmark.group = "bf16-tolerance"
+def test_speed_option_losses_against_fp32(benchmark, name, precision, pixel_buffer):
+    """The first update's losses with a speed option and in fp32 eager, same weights and batch."""
+    benchmark.group = "speed-option-tolerance"
     batch = pixel_buffer.sample(BATCH, 5)
     fp32 = metrics_to_floats(_agent(name, "fp32").update(batch))
-    bf16 = metrics_to_floats(_agent(name, precision).update(batch))
+    option = metrics_to_floats(_agent(name, precision).update(batch))
     keys = [k for k in fp32 if k.startswith(("loss/", "ceb/"))]
-    diff = {k: abs(bf16[k] - fp32[k]) for k in keys}
+    diff = {k: abs(option[k] - fp32[k]) for k in keys}
     benchmark.extra_info.update({f"abs_diff/{k}": v for k, v in diff.items()})
     benchmark.extra_info.update({f"fp32/{k}": fp32[k] for k in keys})
     rows = ", ".join(f"{k} {fp32[k]:.4g} ({diff[k]:.1e})" for k in keys)

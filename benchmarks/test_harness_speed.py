@@ -31,6 +31,14 @@ CASES = {
     "sac-bf16-cl": ("sac", {"bf16": True, "channels_last": True}, 10),
     "pisac-fp32": ("pisac", {}, 6),
     "pisac-bf16-cl": ("pisac", {"bf16": True, "channels_last": True}, 6),
+    # The first update compiles unless an earlier test of this process (or inductor's disk cache)
+    # has the kernels: time more agent steps.
+    "sac-bf16-cl-compiled": ("sac", {"bf16": True, "channels_last": True, "compile_encoder": True}, 20),
+    "pisac-bf16-cl-compiled": (
+        "pisac",
+        {"bf16": True, "channels_last": True, "compile_encoder": True},
+        12,
+    ),
 }
 
 

@@ -10,7 +10,8 @@
 from __future__ import annotations
 
 import math
-from typing import TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import torch
 from torch import nn
@@ -24,6 +25,7 @@ __all__ = [
     "glorot_init_",
     "mlp",
     "squashed_gaussian_log_prob",
+    "unit_pixels",
 ]
 
 
@@ -59,6 +61,32 @@ def frn_tlu(
     x = x * torch.rsqrt(nu2 + eps)
     shape = (1, -1, 1, 1)
     return torch.maximum(gamma.view(shape) * x + beta.view(shape), tau.view(shape))
+
+
+def unit_pixels(pixels: torch.Tensor, dtype: torch.dtype, channels_last: bool) -> torch.Tensor:
+    """``(B, C, H, W)`` in [0, 255] -> ``pixels / 255`` in float32, then cast to ``dtype``.
+
+    ``dtype`` is the one the first conv computes in (bfloat16 under bf16 autocast), so the conv does
+    not cast its input again; the result is channels_last when ``channels_last``.
+    """
+    x = (pixels.float() / 255.0).to(dtype)
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    return x
+
+
+_COMPILED: dict[str, Callable[..., Any]] = {}
+
+
+def _compiled(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``torch.compile(fn)`` for a pure tensor function, made once per process on first use.
+
+    Only functions of tensors (no modules) are compiled, so the guards depend on shapes, dtypes and
+    grad mode alone, and the online, target and backward encoders share the kernels.
+    """
+    if fn.__name__ not in _COMPILED:
+        _COMPILED[fn.__name__] = torch.compile(fn, dynamic=True)
+    return _COMPILED[fn.__name__]
 
 
 class _FRNTLUFunction(torch.autograd.Function):
@@ -97,17 +125,28 @@ class _FRNTLUFunction(torch.autograd.Function):
 
 
 class FRN(nn.Module):
-    """FRN + TLU with per-channel gamma=1, beta=0, tau=0 at init (see :func:`frn_tlu`)."""
+    """FRN + TLU with per-channel gamma=1, beta=0, tau=0 at init (see :func:`frn_tlu`).
 
-    def __init__(self, channels: int, eps: float = 1e-6) -> None:
+    ``compiled=True`` runs batches of more than one sample through ``torch.compile(frn_tlu)``
+    (fused forward and backward kernels) instead of the hand-written backward; single observations
+    (acting) stay eager.
+    """
+
+    def __init__(self, channels: int, eps: float = 1e-6, compiled: bool = False) -> None:
         super().__init__()
         self.gamma = nn.Parameter(torch.ones(channels))
         self.beta = nn.Parameter(torch.zeros(channels))
         self.tau = nn.Parameter(torch.zeros(channels))
         self.eps = eps
+        self.compiled = compiled
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, C, H, W) -> (B, C, H, W)``."""
+        if self.compiled and x.shape[0] > 1:
+            cast = x.dtype
+            return _compiled(frn_tlu)(
+                x, self.gamma.to(cast), self.beta.to(cast), self.tau.to(cast), self.eps
+            )
         return _FRNTLUFunction.apply(x, self.gamma, self.beta, self.tau, self.eps)
 
 
@@ -129,13 +168,16 @@ class ConvEncoder(nn.Module):
         channels: int = 32,
         feature_dim: int = 50,
         strides: tuple[int, ...] = (2, 1, 1, 1),
+        compiled: bool = False,
     ) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         c_in = in_channels
         for stride in strides:
-            layers += [nn.Conv2d(c_in, channels, kernel_size=3, stride=stride), FRN(channels)]
+            conv = nn.Conv2d(c_in, channels, kernel_size=3, stride=stride)
+            layers += [conv, FRN(channels, compiled=compiled)]
             c_in = channels
+        self.compiled = compiled
         self.convs = nn.Sequential(*layers)
         c, h, w = self.conv_output_shape((image_size, image_size))
         self.linear = nn.Linear(c * h * w, feature_dim)
@@ -155,11 +197,16 @@ class ConvEncoder(nn.Module):
         return channels, h, w
 
     def forward_conv(self, pixels: torch.Tensor) -> torch.Tensor:
-        """``(B, C, 84, 84)`` uint8 or float in [0, 255] -> ``(B, 32, 35, 35)``."""
-        x = pixels.float() / 255.0
-        if pixels.is_contiguous(memory_format=torch.channels_last):
-            x = x.contiguous(memory_format=torch.channels_last)
-        return self.convs(x)
+        """``(B, C, 84, 84)`` uint8 or float in [0, 255] -> ``(B, 32, 35, 35)``.
+
+        ``compiled``: the input scaling and the FRN+TLU layers of batches run as compiled kernels
+        (``torch.compile``), the convolutions as they are.
+        """
+        device = pixels.device.type
+        dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else torch.float32
+        channels_last = pixels.is_contiguous(memory_format=torch.channels_last)
+        prepare = _compiled(unit_pixels) if self.compiled and pixels.shape[0] > 1 else unit_pixels
+        return self.convs(prepare(pixels, dtype, channels_last))
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         """``(B, C, 84, 84)`` -> ``(B, 50)``."""

@@ -68,6 +68,10 @@ class SACConfig:
     """bf16 autocast of the conv encoder (pixel agents); the MLPs stay float32."""
     channels_last: bool = False
     """channels_last memory format for the conv encoder (pixel agents)."""
+    compile_encoder: bool = False
+    """torch.compile the conv encoder's input scaling and FRN+TLU layers into fused kernels (pixel
+    agents; inductor needs a C++ compiler on CPU, Triton on GPU). The first updates pay the compile
+    time; results are close to, not bitwise equal to, the eager ones."""
 
 
 def config_from_kwargs(cls: type, config: dict[str, Any]) -> Any:
@@ -317,7 +321,9 @@ class PixelSAC(_SACAgentBase):
             raise ValueError(
                 f"{type(self).__name__} needs (C, H, H) pixel observations, got {observation_space}"
             )
-        self.encoder = ConvEncoder(shape[0], shape[1], feature_dim=self.cfg.feature_dim)
+        self.encoder = ConvEncoder(
+            shape[0], shape[1], feature_dim=self.cfg.feature_dim, compiled=self.cfg.compile_encoder
+        )
         if self.cfg.channels_last:
             self.encoder = self.encoder.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)

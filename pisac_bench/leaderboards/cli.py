@@ -96,7 +96,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     data = _load_with(args.file, args.with_files)
     if args.format == "md":
-        _emit(render_markdown(data), args.output)
+        _emit(render_markdown(data, per_seed=args.per_seed), args.output)
         return 0
     if not args.output:
         raise ValueError("--format html needs -o OUT.html (the page and its PNG plots are files)")
@@ -242,6 +242,7 @@ def add_leaderboard_parser(sub: Any) -> None:
     p.add_argument("--format", choices=["md", "html"], default="md")
     p.add_argument("-o", "--output", default=None, help="output file (md: default stdout)")
     p.add_argument("--runs", nargs="*", default=None, help="run records for learning curves (html)")
+    p.add_argument("--per-seed", action="store_true", help="md: add a table of per-seed scores")
     common(p)
     p.set_defaults(func=_cmd_render)
 

@@ -27,7 +27,14 @@ from pisac_bench.leaderboards.aggregate import (
 )
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
-__all__ = ["PLANET_TASKS", "format_number", "render_html", "render_markdown", "table_rows"]
+__all__ = [
+    "PLANET_TASKS",
+    "format_number",
+    "per_seed_lines",
+    "render_html",
+    "render_markdown",
+    "table_rows",
+]
 
 #: The six tasks of the PlaNet benchmark, shared by most published tables.
 PLANET_TASKS = (
@@ -83,8 +90,43 @@ def _budget_name(budget: int) -> str:
     return f"{budget // 1000}k"
 
 
-def render_markdown(data: dict[str, Any]) -> str:
-    """The tables of every budget, with the sources of the reported entries."""
+def per_seed_lines(data: dict[str, Any]) -> list[str]:
+    """A Markdown table of the per-seed scores of every entry that has them (empty if none).
+
+    Example:
+        >>> entry = {"agent": {"name": "a"}, "task": "reacher-easy", "budget_env_steps": 100_000,
+        ...          "provenance": {"kind": "measured"},
+        ...          "scores": [{"seed": 0, "score": 900.04}, {"seed": 1, "score": 850.0}]}
+        >>> for line in per_seed_lines({"entries": [entry]}):
+        ...     print(line)
+        | agent | task | env steps | seed 0 | seed 1 |
+        | --- | --- | --- | --- | --- |
+        | a | reacher-easy | 100k | 900.0 | 850 |
+    """
+    entries = [e for e in data["entries"] if e.get("scores")]
+    if not entries:
+        return []
+    seeds = sorted({s["seed"] for e in entries for s in e["scores"]})
+    out = [
+        "| agent | task | env steps | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+        "| --- | --- | --- |" + " --- |" * len(seeds),
+    ]
+    for e in entries:
+        by_seed = {s["seed"]: s["score"] for s in e["scores"]}
+        cells = [format_number(by_seed[s]) if s in by_seed else "-" for s in seeds]
+        out.append(
+            f"| {agent_label(e)} | {e['task']} | {_budget_name(e['budget_env_steps'])} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return out
+
+
+def render_markdown(data: dict[str, Any], *, per_seed: bool = False) -> str:
+    """The tables of every budget, with the sources of the reported entries.
+
+    ``per_seed`` adds a table of every entry's per-seed scores.
+    """
     out = [
         f"# Leaderboard ({data['benchmark']}, protocol {data['protocol']['version']}, "
         f"hash {data['protocol']['hash']})",
@@ -107,6 +149,9 @@ def render_markdown(data: dict[str, Any]) -> str:
                 + " | ".join(_cell(cells[t]) if t in cells else "-" for t in tasks)
                 + " |"
             )
+    seed_lines = per_seed_lines(data) if per_seed else []
+    if seed_lines:
+        out += ["", "## Per-seed scores", "", *seed_lines]
     if data.get("sources"):
         out += ["", "## Sources", ""]
         out += [f"- `{key}`: {citation}" for key, citation in data["sources"].items()]

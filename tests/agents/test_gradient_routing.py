@@ -7,7 +7,7 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from pisac_bench.agents import PISAC
+from pisac_bench.agents import PISAC, metrics_to_floats
 from pisac_bench.replay import ReplayBuffer
 
 B = 16
@@ -153,3 +153,21 @@ def test_state_dict_round_trip(batch):
     ma, mb = a.update(batch), b.update(batch)
     for key in ma:
         torch.testing.assert_close(ma[key], mb[key], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(
+    ("options", "atol"),
+    [
+        ({"compile_encoder": True}, 1e-4),  # fused kernels: float32 rounding only
+        ({"bf16": True, "channels_last": True}, 5e-2),  # the measured bf16 tolerance
+        ({"bf16": True, "channels_last": True, "compile_encoder": True}, 5e-2),
+    ],
+)
+def test_speed_options_keep_the_first_update(batch, options, atol):
+    """The speed options (bf16, channels_last, compiled FRN) give the fp32 eager agent's first
+    update: the same losses and CEB bounds within the tolerance of their arithmetic."""
+    expected = metrics_to_floats(_agent().update(batch))
+    got = metrics_to_floats(_agent(**options).update(batch))
+    assert got.keys() == expected.keys()
+    for key, value in expected.items():
+        assert abs(got[key] - value) <= atol * max(1.0, abs(value)), (key, got[key], value)

@@ -86,3 +86,25 @@ def test_frn_module_gradients_equal_the_pure_function():
     torch.testing.assert_close(out_fn, out_ref)
     for g, e in zip(got, expected, strict=True):
         torch.testing.assert_close(g, e)
+
+
+def test_compiled_encoder_matches_eager():
+    """``compiled=True`` (torch.compile of the input scaling and FRN+TLU) against the eager encoder:
+    the same features and gradients in float32; single observations take the eager path."""
+    torch.manual_seed(0)
+    eager, compiled = ConvEncoder(in_channels=9), ConvEncoder(in_channels=9, compiled=True)
+    compiled.load_state_dict(eager.state_dict())
+    pixels = torch.randint(0, 256, (4, 9, 84, 84), dtype=torch.uint8)
+    outputs, grads = [], []
+    for encoder in (eager, compiled):
+        out = encoder(pixels)
+        out.square().sum().backward()
+        outputs.append(out)
+        grads.append([p.grad for p in encoder.parameters()])
+    torch.testing.assert_close(outputs[1], outputs[0], rtol=1e-4, atol=1e-5)
+    for got, expected in zip(grads[1], grads[0], strict=True):
+        torch.testing.assert_close(got, expected, rtol=1e-3, atol=1e-4)
+    single = pixels[:1]
+    assert torch.equal(compiled(single), eager(single))
+    with torch.no_grad():  # the no-grad (target encoder) path agrees too
+        torch.testing.assert_close(compiled(pixels), eager(pixels), rtol=1e-4, atol=1e-5)

@@ -69,6 +69,12 @@ def test_render_markdown(board, capsys):
     out = capsys.readouterr().out
     entry = load_leaderboard(board)["entries"][0]
     assert re.search(rf"\| {LABEL} \| {entry['mean']:.1f} ± {entry['std']:.1f} \(2\) \|", out), out
+    assert "Per-seed" not in out
+    # --per-seed adds each seed's score, equal to its run's 100k milestone.
+    assert main(["leaderboard", "render", str(board), "--per-seed"]) == 0
+    out = capsys.readouterr().out
+    seeds = " | ".join(f"{s['score']:.1f}" for s in sorted(entry["scores"], key=lambda s: s["seed"]))
+    assert "| seed 0 | seed 1 |" in out and f"| {LABEL} | cartpole-swingup | 100k | {seeds} |" in out
 
 
 def test_compare_against_pisac(board, capsys):

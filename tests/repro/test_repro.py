@@ -59,6 +59,11 @@ PIXEL_RUNS = {
     ),
 }
 PIXEL_RUNS["pisac"] = dataclasses.replace(PIXEL_RUNS["sac"], agent="pisac", pretrain_updates=5)
+#: The fastest encoder options (compiled FRN kernels, bf16, channels_last) are deterministic too.
+PIXEL_RUNS["pisac-compiled"] = dataclasses.replace(
+    PIXEL_RUNS["pisac"],
+    agent_config={"batch_size": 16, "bf16": True, "channels_last": True, "compile_encoder": True},
+)
 PIXEL_RUNS["state-sac"] = dataclasses.replace(GOLDEN, seed=11, budget_env_steps=6000)
 
 
@@ -103,7 +108,7 @@ def _run_twice(config: RunConfig, tmp_path: Path) -> tuple[Path, Path]:
     return first, second
 
 
-@pytest.mark.parametrize("name", ["state-sac", "sac", "pisac"])
+@pytest.mark.parametrize("name", list(PIXEL_RUNS))
 def test_same_seed_twice_gives_identical_records(name, tmp_path):
     first, second = _run_twice(PIXEL_RUNS[name], tmp_path)
     differences = record_differences(first, second)
