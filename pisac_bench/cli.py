@@ -216,23 +216,33 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _write_report(run_paths: Sequence[str | Path], out: Path | None) -> None:
-    """Print the milestone report of ``run_paths``; with ``out``, write report.md and the curves."""
+def _write_report(run_paths: Sequence[str | Path], out: Path | None, random_episodes: int = 10) -> None:
+    """Print the milestone report of ``run_paths``; with ``out``, write report.md and the curves.
+
+    ``random_episodes`` > 0 measures the random policy on each task for the baseline column/line.
+    """
+    from pisac_bench.harness.baselines import random_policy_returns
     from pisac_bench.harness.report import format_report, load_runs, plot_learning_curves
 
     runs = load_runs(run_paths)
-    text = format_report(runs)
+    random_returns = None
+    if random_episodes > 0:
+        tasks = sorted({r.task for r in runs if r.task in TASKS})
+        random_returns = {t: random_policy_returns(t, random_episodes) for t in tasks}
+    text = format_report(runs, random_returns)
     print(text)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.md").write_text(text + "\n")
         print(f"report: {out / 'report.md'}")
-        for path in plot_learning_curves(runs, out):
+        for path in plot_learning_curves(runs, out, random_returns):
             print(f"learning curve: {path}")
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    _write_report(args.runs, Path(args.out) if args.out else None)
+    if args.random_episodes < 0:
+        raise ValueError(f"--random-episodes must be 0 (off) or more, got {args.random_episodes}")
+    _write_report(args.runs, Path(args.out) if args.out else None, args.random_episodes)
     return 0
 
 
@@ -348,6 +358,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
     p.add_argument(
         "--out", default=None, help="write report.md and one learning-curve PNG per task here"
+    )
+    p.add_argument(
+        "--random-episodes",
+        type=int,
+        default=10,
+        help="episodes of the uniform random policy per task, for the baseline (0: none)",
     )
     p.set_defaults(func=_cmd_report)
 

@@ -2,13 +2,15 @@
 
 A score at a milestone is the mean return of the evaluation at exactly that env step; over seeds
 a cell is mean ± sample standard deviation (ddof=1) and the number of seeds. Runs still running
-contribute the milestones they have reached; failed runs are left out and listed.
+contribute the milestones they have reached; failed runs are left out and listed. Given the random
+policy's returns per task (:func:`pisac_bench.harness.baselines.random_policy_returns`), the table
+has a column and the curves a dashed line for them.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -135,18 +137,34 @@ def _paper(score: tuple[float, float] | None) -> str:
     return "-" if score is None else f"{score[0]:g} ± {score[1]:g}"
 
 
-def format_report(runs: Sequence[RunData]) -> str:
-    """The Markdown report: the milestone table, then failed runs."""
-    lines = [
-        "| agent | task | 100k env steps | 500k env steps | paper PI-SAC 100k | paper PI-SAC 500k |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
+def _random_cell(returns: Sequence[float] | None) -> str:
+    if not returns:
+        return "-"
+    mean, std = _mean_std(returns)
+    return f"{mean:.0f} ± {std:.0f} ({len(returns)} episodes)" if len(returns) > 1 else f"{mean:.0f}"
+
+
+def format_report(
+    runs: Sequence[RunData], random_returns: Mapping[str, Sequence[float]] | None = None
+) -> str:
+    """The Markdown report: the milestone table, then failed runs.
+
+    ``random_returns``: the random policy's episode returns per task, shown in their own column.
+    """
+    head = "| agent | task | 100k env steps | 500k env steps | paper PI-SAC 100k | paper PI-SAC 500k |"
+    rule = "| --- | --- | --- | --- | --- | --- |"
+    if random_returns is not None:
+        head, rule = head + " random policy |", rule + " --- |"
+    lines = [head, rule]
     for row in milestone_rows(runs):
         name = row["agent"] + (" (off-protocol)" if row["off_protocol"] else "")
-        lines.append(
+        line = (
             f"| {name} | {row['task']} | {_cell(row['100000'])} | {_cell(row['500000'])} | "
             f"{_paper(row['paper_pisac']['100000'])} | {_paper(row['paper_pisac']['500000'])} |"
         )
+        if random_returns is not None:
+            line += f" {_random_cell(random_returns.get(row['task']))} |"
+        lines.append(line)
     lines.append("")
     lines.append(
         "Scores: mean return of the evaluation episodes (protocol: 10) at exactly that env step; mean ± std (ddof=1) over seeds."
@@ -159,8 +177,17 @@ def format_report(runs: Sequence[RunData]) -> str:
     return "\n".join(lines)
 
 
-def plot_learning_curves(runs: Sequence[RunData], out_dir: str | Path) -> list[Path]:
-    """One PNG per task: mean evaluation return vs env steps, mean ± std over seeds per agent."""
+def plot_learning_curves(
+    runs: Sequence[RunData],
+    out_dir: str | Path,
+    random_returns: Mapping[str, Sequence[float]] | None = None,
+) -> list[Path]:
+    """One PNG per task: mean evaluation return vs env steps, mean ± std over seeds per agent.
+
+    The paper's PI-SAC scores are marked at 100k and 500k env steps when the curves reach half of
+    that budget (a short run's curve is not squeezed against the axis); ``random_returns`` adds the
+    random policy's mean return per task as a dashed line.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -189,8 +216,12 @@ def plot_learning_curves(runs: Sequence[RunData], out_dir: str | Path) -> list[P
             if len(members) > 1:
                 std = np.nanstd(curves, axis=0, ddof=1)
                 ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+        reached = max(e["env_steps"] for m in agents.values() for r in m for e in r.evals)
+        if random_returns is not None and random_returns.get(task):
+            floor = float(np.mean(random_returns[task]))
+            ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
         spec = TASKS.get(task)
-        if spec and spec.paper_pisac_100k:
+        if spec and spec.paper_pisac_100k and reached >= 50_000:
             ax.errorbar(
                 [100_000],
                 [spec.paper_pisac_100k[0]],
@@ -198,12 +229,14 @@ def plot_learning_curves(runs: Sequence[RunData], out_dir: str | Path) -> list[P
                 fmt="k*",
                 label="paper PI-SAC",
             )
-            if spec.paper_pisac_500k:
+            if spec.paper_pisac_500k and reached >= 250_000:
                 ax.errorbar(
                     [500_000], [spec.paper_pisac_500k[0]], yerr=[spec.paper_pisac_500k[1]], fmt="k*"
                 )
         ax.set_xlabel("env steps")
-        ax.set_ylabel("evaluation return (mean of 10 episodes)")
+        episodes = {len(e["returns"]) for m in agents.values() for r in m for e in r.evals}
+        per = f"mean of {episodes.pop()} episodes" if len(episodes) == 1 else "mean over episodes"
+        ax.set_ylabel(f"evaluation return ({per})")
         ax.set_title(task)
         ax.set_ylim(0, 1000)
         ax.legend(loc="best", fontsize=8)

@@ -5,9 +5,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pisac_bench.cli import main
+from pisac_bench.harness.baselines import random_policy_returns
 from pisac_bench.harness.report import format_report, load_runs, milestone_rows, plot_learning_curves
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,14 +55,16 @@ def test_report_table_and_curves(runs_root, tmp_path):
     (row,) = milestone_rows(runs)
     cell = row["100000"]
     assert cell["n"] == 2 and set(cell["scores"]) == {0, 1}
-    import numpy as np
-
     assert cell["std"] == pytest.approx(np.std(list(cell["scores"].values()), ddof=1))
     text = format_report(runs)
     assert "| cartpole-swingup |" in text and "816 ± 72" in text and "(n=2)" in text
     assert "(off-protocol)" in text  # 2 evaluation episodes, not 10
     (png,) = plot_learning_curves(runs, tmp_path)
     assert png.name == "cartpole-swingup.png" and png.stat().st_size > 10_000
+    plain = png.read_bytes()
+    (png,) = plot_learning_curves(runs, tmp_path, {"cartpole-swingup": [300.0, 320.0]})
+    assert png.read_bytes() != plain  # the random policy's line is drawn
+    assert "| 310 ± 14 (2 episodes) |" in format_report(runs, {"cartpole-swingup": [300.0, 320.0]})
 
 
 def test_report_cli(runs_root, tmp_path, capsys):
@@ -68,6 +72,13 @@ def test_report_cli(runs_root, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "paper PI-SAC 100k" in out and (tmp_path / "report.md").exists()
     assert (tmp_path / "cartpole-swingup.png").exists()
+    # The random policy's baseline column: 10 measured episodes.
+    floor = np.asarray(random_policy_returns("cartpole-swingup", 10))
+    assert "| random policy |" in out.splitlines()[0]
+    assert f"| {floor.mean():.0f} ± {floor.std(ddof=1):.0f} (10 episodes) |" in out
+    assert main(["report", str(runs_root), "--random-episodes", "0"]) == 0
+    assert "random policy" not in capsys.readouterr().out
+    assert main(["report", str(runs_root), "--random-episodes", "-1"]) == 2
     assert main(["report", str(tmp_path / "nothing")]) == 2
 
 
