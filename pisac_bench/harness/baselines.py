@@ -11,6 +11,7 @@ environment either way.
 from __future__ import annotations
 
 import numpy as np
+from gymnasium import spaces
 
 from pisac_bench.harness.evaluation import run_episode
 from pisac_bench.seeding import eval_episode_seed
@@ -30,7 +31,9 @@ def random_policy_returns(task: str, episodes: int = 10, seed: int = 0) -> list[
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
     env = make_env(task, obs="states")
-    low, high = env.action_space.low, env.action_space.high
+    space = env.action_space
+    assert isinstance(space, spaces.Box), space  # every benchmark task has Box actions
+    low, high = space.low, space.high
     returns = []
     try:
         for k in range(episodes):
