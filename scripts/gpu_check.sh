@@ -2,7 +2,10 @@
 # PI-SAC on one CUDA GPU for about 8 minutes: install, train on cartpole-swingup, report the speed.
 #
 #   scripts/gpu_check.sh [OUT_DIR]        (default OUT_DIR: $OUT, else ./gpu_check)
+#   WHEELS=DIR scripts/gpu_check.sh ...   (offline: install the package's dependencies from DIR)
 #
+# The virtual environment (.venv-gpu) sees the system's packages, so a CUDA build of torch that is
+# already installed is used as it is; torch is installed only when none imports.
 # Writes OUT_DIR/run/ (the run record: config, evaluations, summary with training agent steps/s),
 # OUT_DIR/gpu_check.json (device, env steps reached, agent steps/s, last evaluation) and
 # OUT_DIR/train.log. The evaluation schedule is sparser than the protocol's (every 10k env steps,
@@ -17,10 +20,13 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
 if [ ! -x .venv-gpu/bin/python ]; then
-    python3 -m venv .venv-gpu
-    .venv-gpu/bin/pip install -q --upgrade pip
-    .venv-gpu/bin/pip install -q torch            # the CUDA build PyPI serves for this platform
-    .venv-gpu/bin/pip install -q -e .
+    python3 -m venv --system-site-packages .venv-gpu
+    offline=()
+    [ -n "${WHEELS:-}" ] && offline=(--no-index --find-links "$WHEELS" --no-build-isolation)
+    if ! .venv-gpu/bin/python -c "import torch" 2>/dev/null; then
+        .venv-gpu/bin/pip install -q "${offline[@]}" torch    # the CUDA build PyPI serves here
+    fi
+    .venv-gpu/bin/pip install -q "${offline[@]}" -e .
 fi
 .venv-gpu/bin/python -c "import torch; assert torch.cuda.is_available(), 'no CUDA device visible to torch'; print('torch', torch.__version__, torch.cuda.get_device_name(0))" | tee -a "$out/gpu.txt"
 
