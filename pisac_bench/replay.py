@@ -268,12 +268,28 @@ class ReplayBuffer:
         """The frame store ``(capacity, *frame_shape)`` (a memmap when ``memmap_path`` was given)."""
         return self._frames
 
+    @property
+    def stored_frames(self) -> np.ndarray:
+        """The slots written so far, ``(min(slots added, capacity), *frame_shape)``: what a
+        checkpoint needs (slots beyond are never read before they are written)."""
+        return self._frames[: min(self._next, self.capacity)]
+
     def load_state(self, arrays: dict[str, Any], frames: np.ndarray) -> None:
-        """Restore :meth:`state_arrays` and the frames; shapes must match this buffer's."""
-        if frames.shape != self._frames.shape or frames.dtype != self._frames.dtype:
+        """Restore :meth:`state_arrays` and the frames.
+
+        ``frames`` is :attr:`stored_frames` of the saved buffer, or its whole frame store (older
+        checkpoints); either way its frame shape and dtype must be this buffer's.
+        """
+        written = min(int(arrays["next"]), self.capacity)
+        if (
+            frames.shape[1:] != self._frames.shape[1:]
+            or frames.dtype != self._frames.dtype
+            or frames.shape[0] not in (written, self.capacity)
+        ):
             raise ValueError(
-                f"checkpoint frames are {frames.shape} {frames.dtype}, the buffer holds "
-                f"{self._frames.shape} {self._frames.dtype}"
+                f"checkpoint frames are {frames.shape} {frames.dtype}; this buffer needs "
+                f"({written} or {self.capacity}, {', '.join(map(str, self._frames.shape[1:]))}) "
+                f"{self._frames.dtype}"
             )
         for name in ("actions", "rewards", "discounts", "has_action", "episode_start"):
             target = getattr(self, f"_{name}")
@@ -283,7 +299,7 @@ class ReplayBuffer:
                     f"checkpoint replay array {name} is {source.shape}, expected {target.shape}"
                 )
             target[...] = source
-        self._frames[...] = frames
+        self._frames[: frames.shape[0]] = frames
         self._next = int(arrays["next"])
         self._current_start = int(arrays["current_start"])
         self._rng.bit_generator.state = arrays["rng"]

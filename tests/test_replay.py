@@ -140,3 +140,25 @@ def test_memory_per_slot_at_capacity(tmp_path):
     )
     mapped.add_reset(np.full((9, 84, 84), 7, np.uint8))
     assert np.load(tmp_path / "f.npy", mmap_mode="r")[0].max() == 7
+
+
+@pytest.mark.parametrize("episodes", [2, 9])  # 9 episodes of 9 slots wrap a 40-slot ring
+def test_checkpoint_keeps_only_the_written_slots(episodes):
+    """A buffer restored from ``stored_frames`` (or, for older checkpoints, the whole store) samples
+    exactly what the original samples; a frame array of another length is refused."""
+    env = FrameStack(CountingEnv(length=8), 3)
+    original = ReplayBuffer((1, 2, 2), np.float32, 1, 40, frame_stack=3, seed=5)
+    _record(env, original, episodes, seed=0)
+    written = min(original.num_added, 40)
+    assert original.num_added == 9 * episodes
+    assert original.stored_frames.shape == (written, 1, 2, 2)
+    state = original.state_arrays()
+    for frames in (original.stored_frames.copy(), original.frames.copy()):
+        restored = ReplayBuffer((1, 2, 2), np.float32, 1, 40, frame_stack=3, seed=99)
+        restored.load_state(state, frames)
+        expected, got = original.sample(6, 3), restored.sample(6, 3)
+        for a, b in zip(expected, got, strict=True):
+            np.testing.assert_array_equal(a.numpy(), b.numpy())
+        original.load_state(state, original.frames.copy())  # rewind the sampler for the next pass
+    with pytest.raises(ValueError, match="checkpoint frames are"):
+        ReplayBuffer((1, 2, 2), np.float32, 1, 40, frame_stack=3).load_state(state, frames[:3])

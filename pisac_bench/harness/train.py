@@ -238,7 +238,7 @@ class _Run:
             "task_random": [task_random[0], task_random[1].tolist(), *task_random[2:]],
             "action_rng": self.action_rng.bit_generator.state,
         }
-        save_checkpoint(self.record.checkpoint_dir, state, self.buffer.frames)
+        save_checkpoint(self.record.checkpoint_dir, state, self.buffer.stored_frames)
         self.record.write_evals(self.evals)
         self.record.write_metrics(self.metric_lines)
         self.record.write_summary(self.summary("running"))
