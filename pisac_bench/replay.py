@@ -271,7 +271,8 @@ class ReplayBuffer:
     @property
     def stored_frames(self) -> np.ndarray:
         """The slots written so far, ``(min(slots added, capacity), *frame_shape)``: what a
-        checkpoint needs (slots beyond are never read before they are written)."""
+        checkpoint needs (slots beyond are never read before they are written).
+        """
         return self._frames[: min(self._next, self.capacity)]
 
     def load_state(self, arrays: dict[str, Any], frames: np.ndarray) -> None:
