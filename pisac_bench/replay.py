@@ -270,8 +270,9 @@ class ReplayBuffer:
 
     @property
     def stored_frames(self) -> np.ndarray:
-        """The slots written so far, ``(min(slots added, capacity), *frame_shape)``: what a
-        checkpoint needs (slots beyond are never read before they are written).
+        """The slots written so far, ``(min(slots added, capacity), *frame_shape)``.
+
+        What a checkpoint needs: slots beyond are never read before they are written.
         """
         return self._frames[: min(self._next, self.capacity)]
 
