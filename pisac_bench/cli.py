@@ -385,6 +385,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AgentError as error:
         print(f"pisac-bench: agent error: {error}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        print(
+            "pisac-bench: interrupted; run the same command again to continue from the last checkpoints",
+            file=sys.stderr,
+        )
+        return 130
 
 
 if __name__ == "__main__":

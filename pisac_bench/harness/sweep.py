@@ -7,10 +7,13 @@ interrupted one resumes from its checkpoint, so re-running a sweep completes it.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import os
 import re
-from collections.abc import Sequence
+import signal
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -85,6 +88,44 @@ def _run_one(config: RunConfig, run_dir: str) -> SweepResult:
     return SweepResult(*base, "finished", milestones)
 
 
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM into ``KeyboardInterrupt`` in the main thread (elsewhere: no change)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run_pool(plan: list[tuple[RunConfig, Path]], workers: int, done: Any) -> None:
+    """The runs in a pool of ``workers`` processes.
+
+    If the sweep is interrupted (Ctrl-C, ``kill``), the worker processes are terminated with it,
+    not left training as orphans; their runs continue from their last checkpoints when the sweep
+    is run again.
+    """
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context())
+    try:
+        with _sigterm_as_interrupt():
+            futures = [pool.submit(_run_one, config, str(run_dir)) for config, run_dir in plan]
+            for future in concurrent.futures.as_completed(futures):
+                done(future.result())
+    except BaseException:
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
 def run_sweep(
     plan: list[tuple[RunConfig, Path]],
     *,
@@ -114,12 +155,7 @@ def run_sweep(
             for config, run_dir in plan:
                 done(_run_one(config, str(run_dir)))
             return results
-        with concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=worker_context()
-        ) as pool:
-            futures = [pool.submit(_run_one, config, str(run_dir)) for config, run_dir in plan]
-            for future in concurrent.futures.as_completed(futures):
-                done(future.result())
+        _run_pool(plan, workers, done)
         return results
     if backend == "ray":
         try:

@@ -81,3 +81,60 @@ def test_a_run_stopped_at_its_wall_time_limit_is_reported_as_stopped(tmp_path):
     plan = plan_sweep([AGENT], ["cartpole-swingup"], [0], template, tmp_path)
     (result,) = run_sweep(plan, backend="local", workers=1)
     assert result.outcome == "stopped" and "wall-time limit" in result.detail
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
+def test_killing_a_sweep_stops_its_worker_processes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    repo = Path(__file__).resolve().parents[2]
+    command = [
+        sys.executable, "-m", "pisac_bench.cli", "sweep",
+        "--agents", "tests.agents.custom_agents:RandomStateAgent",
+        "--tasks", "cartpole-swingup", "--seeds", "0", "1", "--env-steps", "1000000",
+        "--initial-collect-agent-steps", "100", "--eval-episodes", "1",
+        "--workers", "2", "--no-report", "--root", str(tmp_path),
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(repo)}
+    sweep = subprocess.Popen(command, cwd=repo, env=env, stderr=subprocess.PIPE, text=True)
+    summaries = [
+        tmp_path / AGENT.replace("CountingPretrainAgent", "RandomStateAgent").replace(":", "_")
+        / "cartpole-swingup" / f"seed_{seed}" / "summary.json"
+        for seed in (0, 1)
+    ]  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not all(s.exists() for s in summaries):
+        assert sweep.poll() is None, sweep.communicate()[1]
+        assert time.monotonic() < deadline, "the runs did not start"
+        time.sleep(0.2)
+    descendants = _descendants(sweep.pid)
+    assert len(descendants) >= 2  # the forkserver and the workers
+    sweep.send_signal(signal.SIGTERM)
+    _, stderr = sweep.communicate(timeout=60)
+    assert sweep.returncode == 130 and "run the same command again" in stderr
+    deadline = time.monotonic() + 30
+    while (alive := [p for p in descendants if Path(f"/proc/{p}").exists()]) and (
+        time.monotonic() < deadline
+    ):
+        time.sleep(0.2)
+    assert not alive, f"worker processes {alive} outlived the sweep"
+
+
+def _descendants(pid):
+    """The pids of every process below ``pid`` (from /proc)."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
