@@ -6,6 +6,8 @@ Files:
     metrics.jsonl  training metrics (means over windows of updates), one JSON object per line
     summary.json   status (running / finished / failed), reason, progress, milestone scores
     checkpoint/    the latest checkpoint (see :mod:`pisac_bench.harness.checkpoint`)
+    superseded-<UTC time>/  the files of an earlier try that had to start over (its checkpoint was
+                   gone); kept, never read as a run
 
 Status values: ``running`` (also a run that was killed: resume it), ``finished``, ``failed``.
 """
@@ -29,6 +31,8 @@ __all__ = [
 ]
 
 STATUSES = ("running", "finished", "failed")
+SUPERSEDED_PREFIX = "superseded-"
+_RECORD_FILES = ("config.json", "evals.json", "metrics.jsonl", "summary.json")
 
 
 class RunRecordError(ValueError):
@@ -156,6 +160,26 @@ class RunRecord:
         if summary.get("status") not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {summary.get('status')!r}")
         atomic_write_json(self.summary_path, {**summary, "updated_unix_s": time.time()})
+
+    def set_aside(self) -> Path | None:
+        """Move the record's files into ``superseded-<UTC time>/``; returns it (None: no files).
+
+        For a run that starts over (it has evaluations but no checkpoint to continue from), so
+        that what the earlier try measured is kept, not overwritten.
+        """
+        present = [name for name in _RECORD_FILES if (self.dir / name).exists()]
+        if not present:
+            return None
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        target = self.dir / f"{SUPERSEDED_PREFIX}{stamp}"
+        n = 1
+        while target.exists():
+            n += 1
+            target = self.dir / f"{SUPERSEDED_PREFIX}{stamp}-{n}"
+        target.mkdir()
+        for name in present:
+            os.replace(self.dir / name, target / name)
+        return target
 
     def mark_failed(self, reason: str) -> None:
         """Set the status to failed with ``reason``, keeping the rest of the summary."""

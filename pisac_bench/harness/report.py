@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.records import SUPERSEDED_PREFIX, RunRecord
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
 __all__ = [
@@ -51,6 +51,13 @@ class RunData:
         return None
 
 
+def _is_run_record(config_path: Path) -> bool:
+    """Not a file inside a checkpoint or a superseded try's folder."""
+    return not any(
+        part == "checkpoint" or part.startswith(SUPERSEDED_PREFIX) for part in config_path.parts
+    )
+
+
 def find_runs(paths: Iterable[str | Path]) -> list[Path]:
     """Run directories named, or found below the directories named (those with config.json)."""
     found: list[Path] = []
@@ -60,9 +67,7 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
         if (path / "config.json").exists():
             found.append(path)
         else:
-            found.extend(
-                sorted(p.parent for p in path.rglob("config.json") if "checkpoint" not in p.parts)
-            )
+            found.extend(sorted(p.parent for p in path.rglob("config.json") if _is_run_record(p)))
     if not found:
         raise ValueError(
             f"no run records (directories with config.json) under {', '.join(map(str, paths))}"

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import platform
+import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -487,6 +488,13 @@ def train(config: RunConfig, run_dir: str | Path, *, progress: bool | None = Non
     finished = _check_existing(record, config)
     if finished is not None:
         return finished
+    if record.exists() and record.evals() and not has_checkpoint(record.checkpoint_dir):
+        kept = record.set_aside()
+        print(
+            f"warning: run {record.dir} has evaluations but no checkpoint to continue from; "
+            f"it starts over, and the earlier try's record is kept in {kept}",
+            file=sys.stderr,
+        )
     tune_cpu_allocator()
     if config.torch_threads is not None:
         import torch

@@ -221,3 +221,21 @@ def test_wall_time_limit_stops_checkpointed_and_the_rerun_continues(tmp_path):
     assert resumed["agent_state_sha256"] == expected["agent_state_sha256"]
     with pytest.raises(ValueError, match="max_wall_s must be > 0"):
         train(_config(max_wall_s=0), tmp_path / "bad")
+
+
+def test_a_run_without_its_checkpoint_starts_over_and_keeps_the_earlier_record(tmp_path, capsys):
+    import shutil
+
+    from pisac_bench.harness.report import find_runs
+
+    run_dir = tmp_path / "run"
+    stopped = train(_config(max_wall_s=1e-3), run_dir)
+    assert stopped["status"] == "running"
+    earlier = RunRecord(run_dir).evals()
+    shutil.rmtree(RunRecord(run_dir).checkpoint_dir)  # e.g. a fresh machine without the checkpoint
+    finished = train(_config(), run_dir)
+    assert finished["status"] == "finished"
+    assert "starts over" in capsys.readouterr().err
+    (kept,) = [p for p in run_dir.iterdir() if p.name.startswith("superseded-")]
+    assert RunRecord(kept).evals() == earlier and RunRecord(kept).status() == "running"
+    assert find_runs([tmp_path]) == [run_dir]  # the superseded try is not read as a run
