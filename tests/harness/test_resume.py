@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -44,20 +45,32 @@ PIXELS = RunConfig(
 )
 
 
-def _kill_at_random_point(config, run_dir, duration_s, rng):
+def _kill_at_random_point(config, run_dir, duration_s, rng, tries=4):
+    """SIGKILL a subprocess run at a random time; a shorter one if it finished first.
+
+    The subprocess can run faster than the reference did when the machine's load changes, so a
+    try whose run finished before the kill is discarded and retried with half the delay.
+    """
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     payload = json.dumps(dataclasses.asdict(config))
-    proc = subprocess.Popen(
-        [sys.executable, str(Path(__file__).with_name("run_train.py")), payload, str(run_dir)], env=env
-    )
-    deadline = time.time() + 120
-    while not (run_dir / "summary.json").exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    delay = rng.uniform(0.1, 0.9) * duration_s
-    time.sleep(delay)
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    fraction = rng.uniform(0.1, 0.9)
+    for _ in range(tries):
+        proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("run_train.py")), payload, str(run_dir)],
+            env=env,
+        )
+        deadline = time.time() + 120
+        while not (run_dir / "summary.json").exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        delay = fraction * duration_s
+        time.sleep(delay)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        if proc.returncode != 0:
+            break
+        shutil.rmtree(run_dir)
+        fraction /= 2
     return delay, proc.returncode
 
 
