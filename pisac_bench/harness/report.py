@@ -215,12 +215,18 @@ def plot_learning_curves(
                     for r in members
                 ]
             )
+            counts = np.sum(~np.isnan(curves), axis=0)
             mean = np.nanmean(curves, axis=0)
             n = len(members)
-            ax.plot(steps, mean, label=f"{agent} ({n} seed{'' if n == 1 else 's'})")
-            if len(members) > 1:
-                std = np.nanstd(curves, axis=0, ddof=1)
-                ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+            label = f"{agent} ({n} seed{'' if n == 1 else 's'}"
+            short = np.flatnonzero(counts < n)
+            if n > 1 and short.size:  # some seeds stop earlier than others
+                label += f"; fewer from {steps[int(short[0])]:,} env steps"
+            ax.plot(steps, mean, label=label + ")")
+            if n > 1:
+                several = counts > 1  # the std needs two seeds
+                std = np.nanstd(np.where(several, curves, 0.0), axis=0, ddof=1)
+                ax.fill_between(steps, mean - std, mean + std, where=several, alpha=0.2)
         reached = max(e["env_steps"] for m in agents.values() for r in m for e in r.evals)
         if random_returns is not None and random_returns.get(task):
             floor = float(np.mean(random_returns[task]))
