@@ -13,7 +13,7 @@ import os
 import re
 import signal
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -105,7 +105,9 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _run_pool(plan: list[tuple[RunConfig, Path]], workers: int, done: Any) -> None:
+def _run_pool(
+    plan: list[tuple[RunConfig, Path]], workers: int, done: Callable[[SweepResult], None]
+) -> None:
     """The runs in a pool of ``workers`` processes.
 
     If the sweep is interrupted (Ctrl-C, ``kill``), the worker processes are terminated with it,

@@ -6,7 +6,7 @@ import pytest
 
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.sweep import plan_sweep, run_sweep
+from pisac_bench.harness.sweep import default_run_dir, plan_sweep, run_sweep
 
 AGENT = "tests.agents.custom_agents:CountingPretrainAgent"
 TEMPLATE = RunConfig(
@@ -92,9 +92,10 @@ def test_killing_a_sweep_stops_its_worker_processes(tmp_path):
     import time
 
     repo = Path(__file__).resolve().parents[2]
+    agent = "tests.agents.custom_agents:RandomStateAgent"
     command = [
         sys.executable, "-m", "pisac_bench.cli", "sweep",
-        "--agents", "tests.agents.custom_agents:RandomStateAgent",
+        "--agents", agent,
         "--tasks", "cartpole-swingup", "--seeds", "0", "1", "--env-steps", "1000000",
         "--initial-collect-agent-steps", "100", "--eval-episodes", "1",
         "--workers", "2", "--no-report", "--root", str(tmp_path),
@@ -102,10 +103,8 @@ def test_killing_a_sweep_stops_its_worker_processes(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(repo)}
     sweep = subprocess.Popen(command, cwd=repo, env=env, stderr=subprocess.PIPE, text=True)
     summaries = [
-        tmp_path / AGENT.replace("CountingPretrainAgent", "RandomStateAgent").replace(":", "_")
-        / "cartpole-swingup" / f"seed_{seed}" / "summary.json"
-        for seed in (0, 1)
-    ]  # fmt: skip
+        default_run_dir(tmp_path, agent, "cartpole-swingup", seed) / "summary.json" for seed in (0, 1)
+    ]
     deadline = time.monotonic() + 120
     while not all(s.exists() for s in summaries):
         assert sweep.poll() is None, sweep.communicate()[1]
