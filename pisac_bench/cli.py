@@ -163,9 +163,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     config = _run_config(args, args.agent, args.task, args.seed)
     run_dir = args.run_dir or default_run_dir(args.root, args.agent, args.task, args.seed)
     try:
-        summary = train(
-            config, run_dir, progress=None if args.progress == "auto" else args.progress == "on"
-        )
+        summary = train(config, run_dir, progress="bar" if args.progress == "on" else args.progress)
     except TrainingFailed as error:
         print(f"pisac-bench: run {run_dir} failed: {error}", file=sys.stderr)
         return 1
@@ -195,7 +193,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         )
 
     results = run_sweep(
-        plan, backend=args.backend, workers=args.workers, address=args.address, on_result=show
+        plan,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        on_result=show,
+        progress=args.progress,
     )
     failed = [r for r in results if r.outcome == "failed"]
     skipped = sum(r.outcome == "skipped" for r in results)
@@ -332,9 +335,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", default=None, help="default: ROOT/AGENT/TASK/seed_N")
     p.add_argument(
         "--progress",
-        choices=["auto", "on", "off"],
+        choices=["auto", "bar", "lines", "off", "on"],
         default="auto",
-        help="progress bar (auto: when a terminal)",
+        help="bar (on), a line per evaluation on stderr (lines), or off; auto: the bar on a "
+        "terminal, else lines",
     )
     _add_run_options(p)
     p.set_defaults(func=_cmd_train)
@@ -345,6 +349,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", type=int, required=True)
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--workers", type=int, default=1, help="local backend: runs in parallel")
+    p.add_argument(
+        "--progress",
+        choices=["lines", "off"],
+        default="lines",
+        help="lines: each run writes a line per evaluation to stderr (env steps, return, speed, "
+        "time left)",
+    )
     p.add_argument(
         "--no-report", action="store_true", help="do not print and write ROOT/report at the end"
     )

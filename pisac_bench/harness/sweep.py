@@ -68,14 +68,14 @@ def plan_sweep(
     return plan
 
 
-def _run_one(config: RunConfig, run_dir: str) -> SweepResult:
+def _run_one(config: RunConfig, run_dir: str, progress: str) -> SweepResult:
     from pisac_bench.harness.train import TrainingFailed, train
 
     record = RunRecord(run_dir)
     base = (config.agent, config.task, config.seed, run_dir)
     try:
         was_finished = record.exists() and record.status() == "finished"
-        summary = train(config, run_dir, progress=False)
+        summary = train(config, run_dir, progress=progress)
     except TrainingFailed as error:
         return SweepResult(*base, "failed", str(error))
     except (ValueError, RuntimeError) as error:
@@ -106,7 +106,10 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 
 def _run_pool(
-    plan: list[tuple[RunConfig, Path]], workers: int, done: Callable[[SweepResult], None]
+    plan: list[tuple[RunConfig, Path]],
+    workers: int,
+    done: Callable[[SweepResult], None],
+    progress: str = "lines",
 ) -> None:
     """The runs in a pool of ``workers`` processes.
 
@@ -117,7 +120,7 @@ def _run_pool(
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context())
     try:
         with _sigterm_as_interrupt():
-            futures = [pool.submit(_run_one, config, str(run_dir)) for config, run_dir in plan]
+            futures = [pool.submit(_run_one, config, str(run_dir), progress) for config, run_dir in plan]
             for future in concurrent.futures.as_completed(futures):
                 done(future.result())
     except BaseException:
@@ -135,8 +138,15 @@ def run_sweep(
     workers: int = 1,
     address: str | None = None,
     on_result: Any = None,
+    progress: str = "lines",
 ) -> list[SweepResult]:
-    """Run every planned run; ``on_result(result)`` is called as each ends."""
+    """Run every planned run; ``on_result(result)`` is called as each ends.
+
+    ``progress``: ``lines`` (each run writes a line per evaluation to stderr, prefixed with its
+    agent, task and seed; with Ray, to the workers' logs) or ``off``.
+    """
+    if progress not in ("lines", "off"):
+        raise ValueError(f"a sweep's progress must be 'lines' or 'off', got {progress!r}")
     results: list[SweepResult] = []
 
     def done(result: SweepResult) -> None:
@@ -155,9 +165,9 @@ def run_sweep(
             ]
         if workers == 1:
             for config, run_dir in plan:
-                done(_run_one(config, str(run_dir)))
+                done(_run_one(config, str(run_dir), progress))
             return results
-        _run_pool(plan, workers, done)
+        _run_pool(plan, workers, done, progress)
         return results
     if backend == "ray":
         try:
@@ -169,7 +179,7 @@ def run_sweep(
             ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
         try:
             remote = ray.remote(num_cpus=1)(_run_one)
-            pending = [remote.remote(config, str(run_dir)) for config, run_dir in plan]
+            pending = [remote.remote(config, str(run_dir), progress) for config, run_dir in plan]
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 done(ray.get(ready[0]))

@@ -45,7 +45,11 @@ from pisac_bench.harness.schedule import EvalSchedule
 from pisac_bench.harness.video import record_episode_video, video_path
 from pisac_bench.tasks import PROTOCOL_VERSION, protocol_hash
 
-__all__ = ["TrainingFailed", "train"]
+__all__ = ["PROGRESS_MODES", "TrainingFailed", "progress_line", "train"]
+
+PROGRESS_MODES = ("auto", "bar", "lines", "off")
+"""How a run reports progress: ``bar`` a tqdm bar; ``lines`` one line per evaluation on stderr
+(for log files and sweeps); ``off`` nothing; ``auto`` the bar on a terminal, else lines."""
 
 
 class TrainingFailed(RuntimeError):
@@ -74,6 +78,42 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
+
+
+def progress_mode(progress: bool | str | None) -> str:
+    """The mode ``bar``, ``lines`` or ``off`` of a run.
+
+    ``progress`` is a :data:`PROGRESS_MODES` name, or True (bar), False (off), None (auto).
+    """
+    if progress is None or progress == "auto":
+        return "bar" if sys.stderr.isatty() else "lines"
+    if progress is True or progress is False:
+        return "bar" if progress else "off"
+    if progress not in PROGRESS_MODES:
+        raise ValueError(f"progress must be one of {PROGRESS_MODES} (or a bool), got {progress!r}")
+    return str(progress)
+
+
+def progress_line(
+    name: str,
+    env_steps: int,
+    budget_env_steps: int,
+    mean_return: float,
+    train_agent_steps_per_s: float | None,
+    left_s: float | None,
+) -> str:
+    """One progress line of a run, written after each evaluation.
+
+    >>> progress_line("sac cartpole-swingup seed 0", 20000, 100000, 412.34, 31.25, 2600.0)
+    'sac cartpole-swingup seed 0: 20,000/100,000 env steps (20%), eval return 412.3, 31.2 training agent steps/s, about 43 min left'
+    """
+    share = 100.0 * env_steps / budget_env_steps if budget_env_steps else 100.0
+    line = f"{name}: {env_steps:,}/{budget_env_steps:,} env steps ({share:.0f}%), eval return {mean_return:.1f}"
+    if train_agent_steps_per_s:
+        line += f", {train_agent_steps_per_s:.1f} training agent steps/s"
+    if left_s is not None:
+        line += f", about {left_s / 60.0:.0f} min left"
+    return line
 
 
 def _torch_threads() -> int:
@@ -113,7 +153,7 @@ def _check_video_points(points: Any, schedule: EvalSchedule) -> frozenset[int]:
 class _Run:
     """One run's objects and the loop over them."""
 
-    def __init__(self, config: RunConfig, run_dir: Path, progress: bool | None) -> None:
+    def __init__(self, config: RunConfig, run_dir: Path, progress: str) -> None:
         from pisac_bench.wrappers import make_env
 
         self.config, self.record, self.progress = config, RunRecord(run_dir), progress
@@ -171,7 +211,7 @@ class _Run:
         self.last_saved_env_steps = -1
         # This session's wall time of the training agent steps (act, env step, store, updates;
         # after the collection) and of the evaluations.
-        self.timing = {"train_agent_steps": 0, "train_wall_s": 0.0, "eval_wall_s": 0.0}
+        self.timing = {"train_agent_steps": 0, "train_wall_s": 0.0, "eval_wall_s": 0.0, "evals": 0}
 
     # ---------------------------------------------------------------- record
     def config_record(self) -> dict[str, Any]:
@@ -323,6 +363,28 @@ class _Run:
             self._evaluate()
         finally:
             self.timing["eval_wall_s"] += time.perf_counter() - started
+            self.timing["evals"] += 1
+        if self.progress == "lines":  # before the record, so a line exists for each evaluation saved
+            print(self.progress_line(), file=sys.stderr, flush=True)
+        self.record.write_evals(self.evals)
+        if self.writer is not None:
+            self.writer.add_scalar("eval/mean_return", self.last_eval_return, self.state.env_steps)
+
+    def progress_line(self) -> str:
+        """:func:`progress_line` of the run now.
+
+        The time left is estimated from this session's training rate and evaluation time.
+        """
+        budget, env_steps = self.config.budget_env_steps, self.state.env_steps
+        timing = self.timing
+        rate = timing["train_agent_steps"] / timing["train_wall_s"] if timing["train_wall_s"] else None
+        left_s = None
+        if rate:
+            left_agent_steps = self.schedule.agent_steps_at(budget) - self.state.agent_steps
+            left_evals = sum(1 for e in self.schedule.env_steps() if e > env_steps)
+            left_s = left_agent_steps / rate + left_evals * timing["eval_wall_s"] / timing["evals"]
+        name = f"{self.config.agent} {self.config.task} seed {self.config.seed}"
+        return progress_line(name, env_steps, budget, self.last_eval_return, rate, left_s)
 
     def _evaluate(self) -> None:
         seeds = [
@@ -357,9 +419,6 @@ class _Run:
         self.evals.append(entry)
         self.state.evals_done += 1
         self.last_eval_return = entry["mean_return"]
-        self.record.write_evals(self.evals)
-        if self.writer is not None:
-            self.writer.add_scalar("eval/mean_return", entry["mean_return"], env_steps)
 
     def random_action(self) -> np.ndarray:
         space: Any = self.env.action_space
@@ -376,7 +435,7 @@ class _Run:
             initial=self.state.env_steps,
             unit="env step",
             unit_scale=True,
-            disable=(None if self.progress is None else not self.progress),
+            disable=self.progress != "bar",
             desc=f"{self.config.agent} {self.config.task} seed {self.config.seed}",
             dynamic_ncols=True,
         )
@@ -473,8 +532,12 @@ def _check_existing(record: RunRecord, config: RunConfig) -> dict[str, Any] | No
     return None
 
 
-def train(config: RunConfig, run_dir: str | Path, *, progress: bool | None = None) -> dict[str, Any]:
+def train(
+    config: RunConfig, run_dir: str | Path, *, progress: bool | str | None = None
+) -> dict[str, Any]:
     """Train and evaluate one run into ``run_dir``; resume it if it has a checkpoint.
+
+    ``progress`` is one of :data:`PROGRESS_MODES`, or True (bar), False (off), None (auto).
 
     Returns the summary. A finished run with at least this budget is left as it is.
 
@@ -484,6 +547,7 @@ def train(config: RunConfig, run_dir: str | Path, *, progress: bool | None = Non
         CheckpointError: the checkpoint is missing a file, truncated or corrupt.
         ValueError: invalid config (unknown task or agent, bad setting).
     """
+    mode = progress_mode(progress)
     record = RunRecord(run_dir)
     finished = _check_existing(record, config)
     if finished is not None:
@@ -500,7 +564,7 @@ def train(config: RunConfig, run_dir: str | Path, *, progress: bool | None = Non
         import torch
 
         torch.set_num_threads(int(config.torch_threads))
-    run = _Run(config, Path(run_dir), progress)
+    run = _Run(config, Path(run_dir), mode)
     try:
         if has_checkpoint(record.checkpoint_dir):
             try:

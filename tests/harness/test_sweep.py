@@ -50,6 +50,19 @@ def test_failed_run_is_reported_not_raised(tmp_path):
     assert result.outcome == "failed" and "non-finite action" in result.detail
 
 
+def test_sweep_runs_write_progress_lines(tmp_path, capsys):
+    plan = _plan(tmp_path)
+    run_sweep(plan[:2])  # one worker: in this process (pool workers: see the kill test below)
+    err = capsys.readouterr().err
+    for seed in (0, 1):
+        assert f"{AGENT} cartpole-swingup seed {seed}: 0/2,000 env steps (0%), eval return" in err
+        assert f"{AGENT} cartpole-swingup seed {seed}: 2,000/2,000 env steps (100%)" in err
+    run_sweep(plan[2:3], progress="off")
+    assert " env steps (" not in capsys.readouterr().err
+    with pytest.raises(ValueError, match="'lines' or 'off'"):
+        run_sweep(plan, progress="bar")
+
+
 def test_ray_backend_runs_the_same_grid(tmp_path):
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'pisac-bench[ray]')")
     root = str(Path(__file__).resolve().parents[2])  # so Ray's workers import the test agents
@@ -102,11 +115,11 @@ def test_killing_a_sweep_stops_its_worker_processes(tmp_path):
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(repo)}
     sweep = subprocess.Popen(command, cwd=repo, env=env, stderr=subprocess.PIPE, text=True)
-    summaries = [
-        default_run_dir(tmp_path, agent, "cartpole-swingup", seed) / "summary.json" for seed in (0, 1)
+    evaluated = [  # the evaluation at 0 env steps is saved
+        default_run_dir(tmp_path, agent, "cartpole-swingup", seed) / "evals.json" for seed in (0, 1)
     ]
     deadline = time.monotonic() + 120
-    while not all(s.exists() for s in summaries):
+    while not all(s.exists() for s in evaluated):
         assert sweep.poll() is None, sweep.communicate()[1]
         assert time.monotonic() < deadline, "the runs did not start"
         time.sleep(0.2)
@@ -115,6 +128,8 @@ def test_killing_a_sweep_stops_its_worker_processes(tmp_path):
     sweep.send_signal(signal.SIGTERM)
     _, stderr = sweep.communicate(timeout=60)
     assert sweep.returncode == 130 and "run the same command again" in stderr
+    for seed in (0, 1):  # each worker wrote its progress line
+        assert f"{agent} cartpole-swingup seed {seed}: 0/1,000,000 env steps (0%)" in stderr
     deadline = time.monotonic() + 30
     while (alive := [p for p in descendants if Path(f"/proc/{p}").exists()]) and (
         time.monotonic() < deadline

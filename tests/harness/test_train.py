@@ -239,3 +239,26 @@ def test_a_run_without_its_checkpoint_starts_over_and_keeps_the_earlier_record(t
     (kept,) = [p for p in run_dir.iterdir() if p.name.startswith("superseded-")]
     assert RunRecord(kept).evals() == earlier and RunRecord(kept).status() == "running"
     assert find_runs([tmp_path]) == [run_dir]  # the superseded try is not read as a run
+
+
+def test_progress_lines_are_one_per_evaluation(tmp_path, capsys):
+    train(_config(), tmp_path / "run", progress="lines")
+    lines = [line for line in capsys.readouterr().err.splitlines() if " env steps (" in line]
+    evals = RunRecord(tmp_path / "run").evals()
+    assert len(lines) == len(evals) == 5
+    for line, entry in zip(lines, evals, strict=True):
+        assert line.startswith(f"{M}:CountingPretrainAgent cartpole-swingup seed 0: ")
+        assert f" {entry['env_steps']:,}/4,000 env steps " in line
+        assert f"eval return {entry['mean_return']:.1f}" in line
+    # No training before the first evaluation, hence no speed or time left; then both.
+    assert "agent steps/s" not in lines[0] and "min left" not in lines[0]
+    assert all("training agent steps/s, about " in line for line in lines[1:])
+    assert lines[-1].endswith("about 0 min left")
+    train(_config(), tmp_path / "quiet", progress="off")
+    assert " env steps (" not in capsys.readouterr().err
+
+
+def test_unknown_progress_mode_writes_nothing(tmp_path):
+    with pytest.raises(ValueError, match="progress must be one of"):
+        train(_config(), tmp_path / "run", progress="verbose")
+    assert not (tmp_path / "run").exists()
