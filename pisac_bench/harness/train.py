@@ -524,12 +524,21 @@ def _check_existing(record: RunRecord, config: RunConfig) -> dict[str, Any] | No
         done_budget = int(saved.get("config", {}).get("budget_env_steps", 0))
         if config.budget_env_steps <= done_budget:
             return summary
-        if not has_checkpoint(record.checkpoint_dir):
-            raise RunRecordError(
-                f"run {record.dir} finished at {done_budget} env steps without a final checkpoint; "
-                "it cannot be extended"
-            )
     return None
+
+
+def _start_over_warning(record: RunRecord, config: RunConfig) -> str | None:
+    """Why the run in ``record`` must start over (it has evaluations but no checkpoint), or None."""
+    if not (record.exists() and record.evals()) or has_checkpoint(record.checkpoint_dir):
+        return None
+    if record.status() == "finished":
+        done_budget = int(record.config().get("config", {}).get("budget_env_steps", 0))
+        return (
+            f"run {record.dir} finished at {done_budget} env steps without a final checkpoint to "
+            f"extend it from; it starts over for {config.budget_env_steps} env steps (a seeded CPU "
+            "run with the same torch threads repeats the earlier evaluations)"
+        )
+    return f"run {record.dir} has evaluations but no checkpoint to continue from; it starts over"
 
 
 def train(
@@ -539,7 +548,9 @@ def train(
 
     ``progress`` is one of :data:`PROGRESS_MODES`, or True (bar), False (off), None (auto).
 
-    Returns the summary. A finished run with at least this budget is left as it is.
+    Returns the summary. A finished run with at least this budget is left as it is; a larger
+    budget extends it from its final checkpoint. A run with evaluations but no checkpoint (a
+    fresh machine, a deleted folder) starts over, its earlier record moved to ``superseded-*/``.
 
     Raises:
         TrainingFailed: the agent or the environment failed; the record says why.
@@ -552,13 +563,7 @@ def train(
     finished = _check_existing(record, config)
     if finished is not None:
         return finished
-    if record.exists() and record.evals() and not has_checkpoint(record.checkpoint_dir):
-        kept = record.set_aside()
-        print(
-            f"warning: run {record.dir} has evaluations but no checkpoint to continue from; "
-            f"it starts over, and the earlier try's record is kept in {kept}",
-            file=sys.stderr,
-        )
+    start_over = _start_over_warning(record, config)
     tune_cpu_allocator()
     if config.torch_threads is not None:
         import torch
@@ -566,6 +571,12 @@ def train(
         torch.set_num_threads(int(config.torch_threads))
     run = _Run(config, Path(run_dir), mode)
     try:
+        if start_over is not None:  # after _Run has accepted the config
+            kept = record.set_aside()
+            print(
+                f"warning: {start_over}, and the earlier try's record is kept in {kept}",
+                file=sys.stderr,
+            )
         if has_checkpoint(record.checkpoint_dir):
             try:
                 run.restore()

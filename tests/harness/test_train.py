@@ -164,6 +164,26 @@ def test_budget_can_be_extended(tmp_path):
     assert json.loads((run_dir / "config.json").read_text())["config"]["budget_env_steps"] == 4000
 
 
+def test_a_finished_run_without_its_checkpoint_is_extended_from_scratch(tmp_path, capsys):
+    import shutil
+
+    from pisac_bench.harness.report import find_runs
+
+    run_dir = tmp_path / "run"
+    train(_config(budget_env_steps=2000), run_dir)
+    earlier = RunRecord(run_dir).evals()
+    shutil.rmtree(RunRecord(run_dir).checkpoint_dir)  # e.g. the 500k sweep on a fresh machine
+    summary = train(_config(budget_env_steps=4000), run_dir)
+    assert summary["status"] == "finished" and summary["env_steps"] == 4000
+    assert "finished at 2000 env steps without a final checkpoint" in capsys.readouterr().err
+    evals = RunRecord(run_dir).evals()
+    assert [e["env_steps"] for e in evals] == [0, 1000, 2000, 3000, 4000]
+    assert evals[:3] == earlier  # the seeded rerun repeats the earlier evaluations
+    (kept,) = [p for p in run_dir.iterdir() if p.name.startswith("superseded-")]
+    assert RunRecord(kept).evals() == earlier and RunRecord(kept).status() == "finished"
+    assert find_runs([tmp_path]) == [run_dir]
+
+
 def test_bad_config_writes_nothing(tmp_path):
     with pytest.raises(ValueError, match="unknown task"):
         train(_config(task="cheetah-sprint"), tmp_path / "run")
