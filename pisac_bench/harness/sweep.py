@@ -109,7 +109,7 @@ def _run_pool(
     plan: list[tuple[RunConfig, Path]],
     workers: int,
     done: Callable[[SweepResult], None],
-    progress: str = "lines",
+    progress: str,
 ) -> None:
     """The runs in a pool of ``workers`` processes.
 
