@@ -287,7 +287,10 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         "--max-wall-s",
         type=float,
         default=None,
-        help="stop (checkpointed, resumable) at the first episode end after this many seconds",
+        help=(
+            "stop (checkpointed, resumable) at the last episode end before this many seconds, "
+            "judged by the recent episodes' wall time"
+        ),
     )
     p.add_argument(
         "--video-env-steps",

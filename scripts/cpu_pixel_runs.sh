@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Pixel agents on a 2-core CPU: sac and pisac on cartpole-swingup, seeds 0 and 1, each run stopped
-# (checkpointed) after MAX_WALL_S seconds of training (default 3600), then the report with
+# (checkpointed) within MAX_WALL_S seconds of training (default 3600), then the report with
 # learning curves.
 #
 #   scripts/cpu_pixel_runs.sh [ROOT]          (default ROOT: results/pixels-cpu)

@@ -10,7 +10,7 @@
 # OUT_DIR/gpu_check.json (device, env steps reached, agent steps/s, last evaluation) and
 # OUT_DIR/train.log. The evaluation schedule is sparser than the protocol's (every 10k env steps,
 # 5 episodes) so that the 8 minutes go to training; the run is therefore marked off-protocol.
-# --max-wall-s stops it at the first episode end after 450 s, checkpointed: running the script
+# --max-wall-s stops it at the last episode end before 480 s, checkpointed: running the script
 # again continues the same run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,7 +32,7 @@ fi
 
 .venv-gpu/bin/pisac-bench train --agent pisac --task cartpole-swingup --seed 0 --env-steps 100k \
     --device cuda --agent-config bf16=true \
-    --eval-every-env-steps 10000 --eval-episodes 5 --max-wall-s 450 \
+    --eval-every-env-steps 10000 --eval-episodes 5 --max-wall-s 480 \
     --run-dir "$out/run" --progress off 2>&1 | tee "$out/train.log"
 
 .venv-gpu/bin/python - "$out" <<'PY'

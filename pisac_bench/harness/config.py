@@ -98,8 +98,9 @@ class RunConfig:
     tensorboard: bool = False
     """Also log metrics and evaluations to run_dir/tensorboard (needs the tensorboard package)."""
     max_wall_s: float | None = None
-    """Stop at the first episode end after this many seconds of this session, checkpointed; the
-    run stays ``running`` and the same command continues it (for time-limited jobs)."""
+    """Stop within this many seconds of this session, checkpointed, at the last episode end
+    before the limit (the next episode's length estimated from the last two; at least one episode
+    runs); the run stays ``running`` and the same command continues it (for time-limited jobs)."""
     video_env_steps: tuple[int, ...] = ()
     """Evaluation points (env steps) at which to record one episode as MP4 (needs opencv)."""
 

@@ -13,6 +13,7 @@ Per run (units in the names):
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import platform
@@ -114,6 +115,27 @@ def progress_line(
     if left_s is not None:
         line += f", about {left_s / 60.0:.0f} min left"
     return line
+
+
+def wall_limit_reached(
+    elapsed_s: float, recent_episode_wall_s: list[float], limit_s: float | None
+) -> bool:
+    """Whether a run at an episode end stops for its wall-time limit.
+
+    It stops when the next episode, estimated as the longest of the recent ones (an evaluation
+    or a checkpoint falls in some episodes only), would end past the limit, so the run ends
+    within it instead of up to one episode after it. At least one episode runs per invocation.
+
+    >>> wall_limit_reached(3000.0, [500.0, 700.0], 3600.0)  # 3000 + 700 > 3600
+    True
+    >>> wall_limit_reached(2800.0, [500.0, 700.0], 3600.0)
+    False
+    >>> wall_limit_reached(10.0, [], None)
+    False
+    """
+    if limit_s is None:
+        return False
+    return elapsed_s + max(recent_episode_wall_s, default=0.0) > limit_s
 
 
 def _torch_threads() -> int:
@@ -443,6 +465,8 @@ class _Run:
         action_space: Any = self.env.action_space
         if self.state.evals_done == 0:
             self.evaluate()
+        recent_episode_wall_s: collections.deque[float] = collections.deque(maxlen=2)
+        episode_started = time.time()
         try:
             while self.state.env_steps < budget:
                 obs, _ = self.env.reset()
@@ -486,12 +510,17 @@ class _Run:
                         self.state.next_checkpoint_env_steps += self.config.checkpoint_every_env_steps
                     self.save()
                 limit = self.config.max_wall_s
-                if done and not at_end and limit is not None and time.time() - self.started > limit:
+                recent_episode_wall_s.append(time.time() - episode_started)
+                episode_started = time.time()
+                elapsed_s = episode_started - self.started
+                recent = list(recent_episode_wall_s)
+                if done and not at_end and wall_limit_reached(elapsed_s, recent, limit):
                     if self.state.env_steps != self.last_saved_env_steps:
                         self.save()
                     self.stopped_reason = (
-                        f"stopped at the wall-time limit of {limit:g} s at {self.state.env_steps} env "
-                        "steps (checkpointed); run the same command again to continue"
+                        f"stopped for the wall-time limit of {limit:g} s at {self.state.env_steps} "
+                        f"env steps, after {elapsed_s:.0f} s (the next episode would end past the "
+                        "limit; checkpointed); run the same command again to continue"
                     )
                     break
         finally:
