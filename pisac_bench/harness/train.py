@@ -20,6 +20,7 @@ import platform
 import sys
 import time
 import traceback
+from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -118,7 +119,7 @@ def progress_line(
 
 
 def wall_limit_reached(
-    elapsed_s: float, recent_episode_wall_s: list[float], limit_s: float | None
+    elapsed_s: float, recent_episode_wall_s: Iterable[float], limit_s: float | None
 ) -> bool:
     """Whether a run at an episode end stops for its wall-time limit.
 
@@ -510,11 +511,10 @@ class _Run:
                         self.state.next_checkpoint_env_steps += self.config.checkpoint_every_env_steps
                     self.save()
                 limit = self.config.max_wall_s
-                recent_episode_wall_s.append(time.time() - episode_started)
-                episode_started = time.time()
-                elapsed_s = episode_started - self.started
-                recent = list(recent_episode_wall_s)
-                if done and not at_end and wall_limit_reached(elapsed_s, recent, limit):
+                now = time.time()
+                recent_episode_wall_s.append(now - episode_started)
+                episode_started, elapsed_s = now, now - self.started
+                if done and not at_end and wall_limit_reached(elapsed_s, recent_episode_wall_s, limit):
                     if self.state.env_steps != self.last_saved_env_steps:
                         self.save()
                     self.stopped_reason = (
