@@ -74,13 +74,18 @@ def _run_one(config: RunConfig, run_dir: str, progress: str) -> SweepResult:
     record = RunRecord(run_dir)
     base = (config.agent, config.task, config.seed, run_dir)
     try:
-        was_finished = record.exists() and record.status() == "finished"
+        before = record.summary() if record.exists() else {}
+        # Finished at this budget: skipped. Finished at a smaller one: extended (or run again).
+        finished_before = (
+            before.get("status") == "finished"
+            and before.get("budget_env_steps") == config.budget_env_steps
+        )
         summary = train(config, run_dir, progress=progress)
     except TrainingFailed as error:
         return SweepResult(*base, "failed", str(error))
     except (ValueError, RuntimeError) as error:
         return SweepResult(*base, "failed", f"{type(error).__name__}: {error}")
-    if was_finished and summary.get("budget_env_steps") == config.budget_env_steps:
+    if finished_before:
         return SweepResult(*base, "skipped", "already finished")
     if summary.get("status") != "finished":
         return SweepResult(*base, "stopped", str(summary.get("reason")))

@@ -42,6 +42,19 @@ def test_local_sweep_and_rerun_after_interruption(tmp_path):
         assert run_dir.parts[-3:-1] == (AGENT.replace(":", "_"), run_dir.parts[-2])
 
 
+def test_a_run_extended_to_a_larger_budget_is_reported_as_finished(tmp_path):
+    import dataclasses
+
+    small = dataclasses.replace(TEMPLATE, budget_env_steps=1000)
+    (first,) = run_sweep(plan_sweep([AGENT], ["cartpole-swingup"], [0], small, tmp_path))
+    assert first.outcome == "finished" and first.detail == ""  # no milestone below 100k
+    (extended,) = run_sweep(plan_sweep([AGENT], ["cartpole-swingup"], [0], TEMPLATE, tmp_path))
+    assert extended.outcome == "finished"
+    assert RunRecord(extended.run_dir).summary()["env_steps"] == 2000
+    (again,) = run_sweep(plan_sweep([AGENT], ["cartpole-swingup"], [0], TEMPLATE, tmp_path))
+    assert again.outcome == "skipped"
+
+
 def test_failed_run_is_reported_not_raised(tmp_path):
     plan = plan_sweep(
         ["tests.agents.custom_agents:NaNActionAgent"], ["cartpole-swingup"], [0], TEMPLATE, tmp_path
