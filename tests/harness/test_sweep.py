@@ -42,17 +42,24 @@ def test_local_sweep_and_rerun_after_interruption(tmp_path):
         assert run_dir.parts[-3:-1] == (AGENT.replace(":", "_"), run_dir.parts[-2])
 
 
-def test_a_run_extended_to_a_larger_budget_is_reported_as_finished(tmp_path):
+def test_a_run_extended_to_a_larger_budget_is_reported_as_stopped_or_finished(tmp_path):
     import dataclasses
 
-    small = dataclasses.replace(TEMPLATE, budget_env_steps=1000)
-    (first,) = run_sweep(plan_sweep([AGENT], ["cartpole-swingup"], [0], small, tmp_path))
+    def sweep(**changes):
+        template = dataclasses.replace(TEMPLATE, **changes)
+        (result,) = run_sweep(plan_sweep([AGENT], ["cartpole-swingup"], [0], template, tmp_path))
+        return result
+
+    first = sweep(budget_env_steps=1000)
     assert first.outcome == "finished" and first.detail == ""  # no milestone below 100k
-    (extended,) = run_sweep(plan_sweep([AGENT], ["cartpole-swingup"], [0], TEMPLATE, tmp_path))
+    # Extended to 3000 env steps, stopped by the limit after one episode (1000 env steps).
+    stopped = sweep(budget_env_steps=3000, max_wall_s=1e-3)
+    assert stopped.outcome == "stopped" and "wall-time limit" in stopped.detail
+    assert RunRecord(stopped.run_dir).summary()["env_steps"] == 2000
+    extended = sweep(budget_env_steps=3000)
     assert extended.outcome == "finished"
-    assert RunRecord(extended.run_dir).summary()["env_steps"] == 2000
-    (again,) = run_sweep(plan_sweep([AGENT], ["cartpole-swingup"], [0], TEMPLATE, tmp_path))
-    assert again.outcome == "skipped"
+    assert RunRecord(extended.run_dir).summary()["env_steps"] == 3000
+    assert sweep(budget_env_steps=3000).outcome == "skipped"
 
 
 def test_failed_run_is_reported_not_raised(tmp_path):
