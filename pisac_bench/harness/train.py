@@ -556,6 +556,28 @@ def _check_existing(record: RunRecord, config: RunConfig) -> dict[str, Any] | No
     return None
 
 
+def thread_change_warning(recorded_threads: Any, threads_now: int) -> str | None:
+    """Why a resumed run will not continue bit-exactly (its torch thread count changed), or None.
+
+    ``recorded_threads`` is the count in the run's config.json (None in records that predate it).
+
+    >>> thread_change_warning(1, 1) is None
+    True
+    >>> thread_change_warning(None, 2) is None
+    True
+    >>> print(thread_change_warning(1, 2))  # doctest: +ELLIPSIS
+    this run trained with 1 torch thread(s) and continues with 2; ...--torch-threads 1...
+    """
+    if recorded_threads is None or int(recorded_threads) == threads_now:
+        return None
+    return (
+        f"this run trained with {int(recorded_threads)} torch thread(s) and continues with "
+        f"{threads_now}; CPU results depend on the thread count, so the rest of the run will not "
+        "repeat an uninterrupted run's results exactly (pass --torch-threads "
+        f"{int(recorded_threads)} to continue it exactly; nothing is changed or refused)"
+    )
+
+
 def _start_over_warning(record: RunRecord, config: RunConfig) -> str | None:
     """Why the run in ``record`` must start over (it has evaluations but no checkpoint), or None."""
     if not (record.exists() and record.evals()) or has_checkpoint(record.checkpoint_dir):
@@ -612,6 +634,10 @@ def train(
             except CheckpointError as error:
                 record.mark_failed(f"checkpoint unusable: {error}")
                 raise
+            recorded = record.config().get("torch_threads") if record.exists() else None
+            threads = thread_change_warning(recorded, _torch_threads())
+            if threads is not None:
+                print(f"warning: {record.dir}: {threads}", file=sys.stderr)
         record.dir.mkdir(parents=True, exist_ok=True)
         record.write_config(run.config_record())
         if config.tensorboard:

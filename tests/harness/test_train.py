@@ -164,6 +164,27 @@ def test_budget_can_be_extended(tmp_path):
     assert json.loads((run_dir / "config.json").read_text())["config"]["budget_env_steps"] == 4000
 
 
+@pytest.fixture
+def restore_torch_threads():
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_resuming_with_another_thread_count_warns(tmp_path, capsys, restore_torch_threads):
+    run_dir = tmp_path / "run"
+    train(_config(budget_env_steps=2000, torch_threads=1), run_dir)
+    train(_config(budget_env_steps=3000, torch_threads=1), run_dir)
+    assert "torch thread" not in capsys.readouterr().err
+    summary = train(_config(budget_env_steps=4000, torch_threads=2), run_dir)
+    err = capsys.readouterr().err
+    assert "trained with 1 torch thread(s) and continues with 2" in err
+    assert "--torch-threads 1" in err
+    assert summary["status"] == "finished" and summary["env_steps"] == 4000
+
+
 def test_a_finished_run_without_its_checkpoint_is_extended_from_scratch(tmp_path, capsys):
     import shutil
 
