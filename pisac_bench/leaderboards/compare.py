@@ -24,7 +24,7 @@ from pisac_bench.leaderboards.aggregate import (
 from pisac_bench.leaderboards.render import format_number
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
-__all__ = ["Comparison", "compare", "format_comparison", "resolve_label"]
+__all__ = ["Comparison", "compare", "format_comparison", "mean_std_text", "resolve_label"]
 
 
 @dataclass
@@ -124,6 +124,16 @@ def _fmt(value: float | None) -> str:
     return "-" if value is None else format_number(round(value, 1))
 
 
+def mean_std_text(mean: float, std: float | None) -> str:
+    """``mean ± std``, or the mean alone where the std is unknown (one seed, an unreported std).
+
+    Example:
+        >>> mean_std_text(975.64, 3.21), mean_std_text(978.6, None)
+        ('975.6 ± 3.2', '978.6')
+    """
+    return _fmt(mean) if std is None else f"{_fmt(mean)} ± {_fmt(std)}"
+
+
 def format_comparison(results: list[Comparison]) -> str:
     """Markdown of :func:`compare`'s results."""
     out = []
@@ -136,8 +146,9 @@ def format_comparison(results: list[Comparison]) -> str:
         ]
         for row in r.rows:
             out.append(
-                f"| {row['task']} | {_fmt(row['agent_mean'])} ± {_fmt(row['agent_std'])} | "
-                f"{_fmt(row['baseline_mean'])} ± {_fmt(row['baseline_std'])} | {row['difference']:+.1f} |"
+                f"| {row['task']} | {mean_std_text(row['agent_mean'], row['agent_std'])} | "
+                f"{mean_std_text(row['baseline_mean'], row['baseline_std'])} | "
+                f"{row['difference']:+.1f} |"
             )
         out.append("")
         if r.iqm_difference is not None and r.probability_of_improvement is not None:

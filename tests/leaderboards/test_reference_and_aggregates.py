@@ -211,6 +211,16 @@ def test_compare_with_a_reported_baseline_states_the_caveat(reference):
     assert "known only by published mean ± std" in text
 
 
+def test_a_comparison_row_without_a_std_shows_the_mean_alone():
+    from pisac_bench.leaderboards.compare import Comparison
+
+    row = {"task": "ball_in_cup-catch", "agent_mean": 978.6, "agent_std": None}
+    row |= {"baseline_mean": 979.0, "baseline_std": 6.0, "difference": -0.4}
+    text = format_comparison([Comparison("ours", "DrQ", 500_000, [row])])
+    assert "| ball_in_cup-catch | 978.6 | 979 ± 6 | -0.4 |" in text
+    assert "± -" not in text
+
+
 def test_compare_two_per_seed_agents(reference):
     results = compare(reference, "DrQ-v2 [drqv2-curves]", "DrQ [drq-dreamer-bench]", reps=300)
     r = next(r for r in results if r.budget_env_steps == 100_000)
