@@ -1,16 +1,25 @@
-"""Gradient-step time of the reference agents, replay sampling time and replay memory.
+"""Gradient-step time of the reference agents, their convolution floor, replay sampling and memory.
 
 Run: ``pytest benchmarks/test_agent_speed.py -o addopts= --benchmark-only -s``.
 Batch 256 (the protocol's), cartpole-shaped inputs (pixels (9, 84, 84), 1 action; states 5-d).
+
+The convolution floor of a pixel agent's update: the convolutions that update runs (recorded by
+hooks on the encoders' ``Conv2d`` layers during a real update: how many encoder passes, which with
+gradients), replayed alone with ``torch.nn.functional.conv2d`` on inputs of the same shapes, dtype and
+memory format, forward and, for the passes with gradients, backward. ``update / floor`` is how much
+of an update is not convolution.
 """
 
 import statistics
 import time
+from contextlib import nullcontext
 
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from gymnasium import spaces
+from torch import nn
 
 from pisac_bench.agents import make_agent, metrics_to_floats
 from pisac_bench.replay import ReplayBuffer
@@ -68,6 +77,59 @@ def _update(agent, batch):
     metrics_to_floats(agent.update(batch))
 
 
+def _recorded_convolutions(agent, batch):
+    """The encoder passes of one update: per pass, the (input shape, dtype, memory format, weight,
+    stride) of each conv layer, and whether the pass records gradients."""
+    calls = []
+
+    def hook(module, inputs, _output):
+        x = inputs[0]
+        cl = x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last)
+        calls.append((module, tuple(x.shape), x.dtype, cl, torch.is_grad_enabled()))
+
+    convs = [m for m in agent._modules().values() for m in m.modules() if isinstance(m, nn.Conv2d)]
+    handles = [m.register_forward_hook(hook) for m in convs]
+    try:
+        _update(agent, batch)
+    finally:
+        for h in handles:
+            h.remove()
+    per_pass = 4
+    assert len(calls) % per_pass == 0, len(calls)
+    return [calls[i : i + per_pass] for i in range(0, len(calls), per_pass)]
+
+
+def _conv_floor(passes, autocast_bf16):
+    """A callable running the recorded encoder passes' convolutions alone (forward; backward for
+    the passes with gradients)."""
+    prepared = []
+    for layers in passes:
+        first = layers[0]
+        fmt = torch.channels_last if first[3] else torch.contiguous_format
+        x = torch.rand(first[1], dtype=first[2]).contiguous(memory_format=fmt)
+        weights = [
+            (
+                m.weight.detach().clone().requires_grad_(),
+                m.bias.detach().clone().requires_grad_(),
+                m.stride,
+            )
+            for m, *_ in layers
+        ]
+        prepared.append((x, weights, first[4]))
+
+    def run():
+        ctx = torch.autocast("cpu", dtype=torch.bfloat16) if autocast_bf16 else nullcontext()
+        for x, weights, grad in prepared:
+            with ctx, torch.set_grad_enabled(grad):
+                h = x
+                for w, b, stride in weights:
+                    h = F.conv2d(h, w, b, stride=stride)
+            if grad:
+                h.backward(torch.ones_like(h))
+
+    return run
+
+
 @pytest.mark.parametrize("precision", list(PRECISIONS))
 @pytest.mark.parametrize("name", ["state-sac", "sac", "pisac"])
 def test_update_time(benchmark, name, precision, pixel_buffer, state_buffer):
@@ -80,6 +142,44 @@ def test_update_time(benchmark, name, precision, pixel_buffer, state_buffer):
     _update(agent, batch)  # warm-up
     rounds = 200 if name == "state-sac" else 5
     benchmark.pedantic(_update, args=(agent, batch), rounds=rounds, iterations=1)
+
+
+def _median_s(fn, rounds):
+    fn()
+    times = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+@pytest.mark.parametrize("precision", list(PRECISIONS))
+@pytest.mark.parametrize("name", ["sac", "pisac"])
+def test_update_over_convolution_floor(benchmark, name, precision, pixel_buffer):
+    """Median update time, median time of its convolutions alone, and their ratio, in one test."""
+    benchmark.group = f"floor-{name}"
+    agent = _agent(name, precision)
+    batch = pixel_buffer.sample(BATCH, agent.window_agent_steps)
+    _update(agent, batch)  # warm-up (and compilation)
+    passes = _recorded_convolutions(agent, batch)
+    floor = _conv_floor(passes, autocast_bf16=agent.cfg.bf16)
+    update_s = _median_s(lambda: _update(agent, batch), rounds=5)
+    floor_s = _median_s(floor, rounds=5)
+    with_grad = sum(1 for layers in passes if layers[0][4])
+    benchmark.extra_info.update(
+        update_s=update_s,
+        floor_s=floor_s,
+        ratio=update_s / floor_s,
+        encoder_passes=len(passes),
+        encoder_passes_with_grad=with_grad,
+    )
+    print(
+        f"\n{name} {precision}: update {update_s:.3f} s, convolution floor {floor_s:.3f} s "
+        f"({len(passes)} encoder passes, {with_grad} with backward), update / floor "
+        f"{update_s / floor_s:.2f}"
+    )
+    benchmark.pedantic(lambda: None, rounds=1, iterations=1)
 
 
 @pytest.mark.parametrize("precision", list(PRECISIONS))

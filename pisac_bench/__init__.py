@@ -7,7 +7,7 @@
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, get_task, protocol_hash
 from pisac_bench.wrappers.registration import register_envs
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 register_envs()
 

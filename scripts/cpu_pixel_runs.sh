@@ -1,24 +1,19 @@
 #!/usr/bin/env bash
-# Pixel agents on a 2-core CPU: sac and pisac on cartpole-swingup, seeds 0 and 1, each run stopped
-# (checkpointed) within MAX_WALL_S seconds of training (default 3600), then the report with
-# learning curves.
+# The full-protocol pixel runs on a 2-core CPU: one agent, seed 0, cartpole-swingup, 100k env steps
+# (1000 random agent steps, PI-SAC's 5000 CEB pre-training steps, 2 gradient steps per agent step,
+# an evaluation of 10 episodes every 1000 env steps), with the fastest encoder setting of
+# benchmarks/README.md (bf16 autocast, channels_last, compiled FRN layers) and 2 torch threads.
 #
-#   scripts/cpu_pixel_runs.sh [ROOT]          (default ROOT: results/pixels-cpu)
+#   scripts/cpu_pixel_runs.sh AGENT [MAX_WALL_S]     (AGENT: pisac or sac; default limit 3600 s)
 #
-# Off-protocol, to fit the CPU: evaluations every 2000 env steps with 5 episodes, and PI-SAC's CEB
-# pre-training cut from 5000 to 200 gradient steps (each takes seconds here). The agents run with
-# bf16 autocast, channels_last and the compiled FRN layers for the conv encoder (the fastest
-# setting in benchmarks/README.md). A checkpoint every 2000 env steps; running the script again continues the
-# runs from their checkpoints.
+# Each invocation trains until the last episode end before MAX_WALL_S seconds, checkpoints and
+# stops; running it again (same command, same --torch-threads) continues from the checkpoint,
+# bit for bit on CPU. A finished run is reported as such and left alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-root="${1:-results/pixels-cpu}"
-limit="${MAX_WALL_S:-3600}"
-bench=.venv/bin/pisac-bench
-common=(--tasks cartpole-swingup --seeds 0 1 --env-steps 100k --workers 2 --torch-threads 1
-        --max-wall-s "$limit" --agent-config bf16=true channels_last=true compile_encoder=true
-        --eval-every-env-steps 2000 --eval-episodes 5 --eval-workers 0 --checkpoint-every-env-steps 2000
-        --root "$root" --no-report)
-"$bench" sweep --agents sac "${common[@]}"
-"$bench" sweep --agents pisac "${common[@]}" --pretrain-updates 200
-"$bench" report "$root" --out "$root/report"
+agent="${1:?usage: scripts/cpu_pixel_runs.sh pisac|sac [MAX_WALL_S]}"
+limit="${2:-3600}"
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+"${PISAC_BENCH:-.venv/bin/pisac-bench}" train --agent "$agent" --task cartpole-swingup --seed 0 \
+    --env-steps 100k --torch-threads 2 --max-wall-s "$limit" --progress lines \
+    --agent-config bf16=true channels_last=true compile_encoder=true --root results/pixels-cpu

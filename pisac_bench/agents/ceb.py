@@ -1,7 +1,7 @@
 """The CEB heads of PI-SAC and the generative variant's decoder.
 
 - :class:`CEBHead`: MLP 128-128 ReLU on ``[feature, conditioning]`` -> a 50-d mean (last layer at a
-  tiny initial scale) -> BatchNorm with batch statistics always; the distribution is a unit-variance
+  tiny initial scale) -> BatchNorm (epsilon 1e-3) with batch statistics always; the distribution
   Gaussian around the mean. The forward encoder ``e(z|x)`` conditions on the flattened actions
   ``a_t..a_{t+2}``, the backward encoder ``b(z|y)`` on the rewards ``r_t..r_{t+2}``.
 - :class:`Decoder`: the generative ablation's ``d(y, r | z)``, transposed convolutions mirroring the
@@ -19,6 +19,10 @@ __all__ = ["CEBHead", "Decoder"]
 
 #: Scale of the heads' last-layer Glorot-uniform init ("tiny" in the released code; 0.01 here).
 LAST_LAYER_INIT_SCALE = 0.01
+#: Epsilon of the heads' BatchNorm: the Keras default the released encoders.py uses (PyTorch's
+#: default is 1e-5). It matters: the untrained heads' outputs vary across a batch by about 6e-6, so
+#: 1e-5 would scale each z-mean dimension to std ~0.6 where the released code gives ~0.08.
+BATCH_NORM_EPS = 1e-3
 
 
 class CEBHead(nn.Module):
@@ -43,7 +47,7 @@ class CEBHead(nn.Module):
         last: nn.Linear = self.net[-1]  # type: ignore[assignment]
         with torch.no_grad():
             last.weight.mul_(LAST_LAYER_INIT_SCALE)
-        self.norm = nn.BatchNorm1d(z_dim, track_running_stats=False)
+        self.norm = nn.BatchNorm1d(z_dim, eps=BATCH_NORM_EPS, track_running_stats=False)
 
     def forward(self, features: torch.Tensor, conditioning: torch.Tensor | None) -> torch.Tensor:
         """The mean of the unit-variance Gaussian, ``(B, Z)``, float32."""

@@ -35,7 +35,7 @@ from pisac_bench.agents.augment import random_shift
 from pisac_bench.agents.ceb import CEBHead, Decoder
 from pisac_bench.agents.contract import Metrics
 from pisac_bench.agents.losses import catgen, ceb_loss, ceb_residual, ema_update_
-from pisac_bench.agents.sac import PixelSAC, SACConfig
+from pisac_bench.agents.sac import SHIFT_PAD, AugmentedWindow, PixelSAC, SACConfig
 from pisac_bench.replay import Batch
 from pisac_bench.tasks import TaskSpec
 
@@ -83,6 +83,8 @@ class PISAC(PixelSAC):
         cfg, n = self.cfg, PREDICT_AGENT_STEPS
         if cfg.mvsp and not cfg.augment:
             raise ValueError("mvsp needs augment=True: its target is a second random shift of x0")
+        # x0, x1 for SAC; y0 (t+3) and y1 (t+4) for CEB; the stack at t+2 is never encoded.
+        self.encoded_positions = (0, 1) if cfg.mvsp else (0, 1, n, n + 1)
         forward_cond = n * self.action_dim if cfg.action_conditioning and not cfg.mvsp else 0
         backward_cond = n if cfg.backward_rewards and not cfg.mvsp else 0
         self.forward_head = CEBHead(cfg.feature_dim, forward_cond, cfg.z_dim, cfg.ceb_hidden)
@@ -122,20 +124,20 @@ class PISAC(PixelSAC):
         """The task's CEB pre-training steps (0 for tasks outside the table)."""
         return 0 if task is None else task.ceb_pretrain_updates
 
-    def ceb_step(self, obs: torch.Tensor, batch: Batch) -> dict[str, torch.Tensor]:
-        """One CEB gradient step on augmented stacks ``obs`` ``(B, 5, C, H, W)``, then the EMA."""
+    def ceb_step(self, window: AugmentedWindow, batch: Batch) -> dict[str, torch.Tensor]:
+        """One CEB gradient step on the window's x0, y0 and y1, then the EMA."""
         cfg, n = self.cfg, PREDICT_AGENT_STEPS
-        x0 = obs[:, 0]
         if cfg.mvsp:
-            y0 = random_shift(batch.obs[:, 0], pad=4, generator=self.generator)
+            y0_pixels = random_shift(batch.obs[:, 0], pad=SHIFT_PAD, generator=self.generator)
+            y0 = self.units(y0_pixels)
         else:
-            y0 = obs[:, n]
+            y0_pixels, y0 = window.crops[n], window.units[n]
         a0 = batch.actions[:, :n].flatten(1)
         r0, r1 = batch.rewards[:, :n], batch.rewards[:, 1 : n + 1]
-        forward_mean = self.forward_head(self.encode(self.encoder, x0), a0)
+        forward_mean = self.forward_head(self.encode_units(self.encoder, window.units[0]), a0)
         with torch.no_grad():
-            by0 = self.encode(self.backward_encoder, y0)
-            by1 = None if cfg.mvsp else self.encode(self.backward_encoder, obs[:, n + 1])
+            by0 = self.encode_units(self.backward_encoder, y0)
+            by1 = None if cfg.mvsp else self.encode_units(self.backward_encoder, window.units[n + 1])
         backward_mean0 = self.backward_head(by0, r0)
         backward_mean1 = None if by1 is None else self.backward_head(by1, r1)
         noise = torch.randn(forward_mean.shape, generator=self.generator, device=self.device)
@@ -148,7 +150,7 @@ class PISAC(PixelSAC):
         metrics: dict[str, torch.Tensor] = {}
         if self.decoder is not None:
             pixels, rewards = self.decoder(z)
-            target_pixels = y0.float() / 255.0
+            target_pixels = y0_pixels.float() / 255.0
             prediction_term = -0.5 * (pixels - target_pixels).pow(2).flatten(1).sum(1)
             prediction_term = prediction_term - 0.5 * (rewards - r0).pow(2).sum(1)
             metrics["ceb/log_likelihood_y0_nats"] = prediction_term.detach().mean()
@@ -169,12 +171,12 @@ class PISAC(PixelSAC):
 
     def update(self, batch: Batch) -> Metrics:
         """The SAC step, then the CEB step on the same (augmented) batch."""
-        obs = self.augment_window(batch.obs)
-        metrics = self.sac_step(obs, batch)
-        metrics |= self.ceb_step(obs, batch)
+        window = self.prepare_window(batch.obs)
+        metrics = self.sac_step(window, batch)
+        metrics |= self.ceb_step(window, batch)
         self.num_updates += 1
         return metrics
 
     def pretrain_update(self, batch: Batch) -> Metrics:
         """One CEB-only step (the SAC target encoder is not updated)."""
-        return self.ceb_step(self.augment_window(batch.obs), batch)
+        return self.ceb_step(self.prepare_window(batch.obs), batch)

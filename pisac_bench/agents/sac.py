@@ -5,8 +5,8 @@ The update order is the released code's (TF-Agents SAC inside PI-SAC):
 1. critic step: target ``r + gamma * d * (min target Q(s', a') - alpha * log pi(a'|s'))`` with ``a'``
    from the actor on the online features of ``s'`` and the target critics on the target encoder's;
    loss ``0.5 * (MSE1 + MSE2)``; its gradients train the critics and the encoder;
-2. actor step on the features of ``s`` re-encoded by the updated encoder, detached, against the
-   just-updated critics;
+2. actor step on the features of ``s`` from step 1 (computed before the critic's update), detached,
+   against the just-updated critics (the released ``train_pix``);
 3. temperature step with a fresh sample of the updated actor, ``H = -dim(A) / 2``;
 4. soft update of the target critics and the target encoder, ``tau = 0.005``.
 """
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,7 +24,7 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
-from pisac_bench.agents.augment import random_shift
+from pisac_bench.agents.augment import draw_shifts, shift_images
 from pisac_bench.agents.contract import Agent, Metrics
 from pisac_bench.agents.device import autocast, resolve_device
 from pisac_bench.agents.losses import (
@@ -37,7 +37,10 @@ from pisac_bench.agents.losses import (
 from pisac_bench.agents.networks import Actor, ConvEncoder, TwinCritic
 from pisac_bench.replay import Batch
 
-__all__ = ["PixelSAC", "SACConfig", "SACLearner", "StateSAC"]
+__all__ = ["AugmentedWindow", "PixelSAC", "SACConfig", "SACLearner", "StateSAC"]
+
+#: Pixels of the random shift (the released code's padding).
+SHIFT_PAD = 4
 
 
 @dataclass
@@ -305,6 +308,19 @@ class StateSAC(_SACAgentBase):
         return metrics
 
 
+@dataclass(frozen=True)
+class AugmentedWindow:
+    """The stacks an update encodes, by their position in the sampled window.
+
+    ``crops``: the (randomly shifted) uint8 stacks ``(B, C, H, W)``; ``units``: the same stacks as the
+    encoder's input (``pixels / 255`` in its compute dtype and memory format, see
+    :meth:`~pisac_bench.agents.networks.ConvEncoder.units`), made once and shared by every encoder.
+    """
+
+    crops: dict[int, torch.Tensor]
+    units: dict[int, torch.Tensor]
+
+
 class PixelSAC(_SACAgentBase):
     """SAC from pixels (``sac``, the paper's baseline): conv encoder, random-shift augmentation.
 
@@ -314,6 +330,8 @@ class PixelSAC(_SACAgentBase):
 
     obs_kind = "pixels"
     window_agent_steps = 2
+    #: Window positions whose stacks an update encodes: the transition's x0 and x1.
+    encoded_positions: tuple[int, ...] = (0, 1)
 
     def _build(self, observation_space: spaces.Space) -> None:
         shape = getattr(observation_space, "shape", None)
@@ -332,38 +350,57 @@ class PixelSAC(_SACAgentBase):
     def _modules(self) -> dict[str, nn.Module]:
         return {"sac": self.sac, "encoder": self.encoder, "target_encoder": self.target_encoder}
 
-    def _prepare(self, pixels: torch.Tensor) -> torch.Tensor:
-        if self.cfg.channels_last:
-            pixels = pixels.contiguous(memory_format=torch.channels_last)
-        return pixels
+    def units(self, pixels: torch.Tensor) -> torch.Tensor:
+        """Stacks ``(B, C, H, W)`` in [0, 255] -> the encoders' input (``pixels / 255`` in the conv's
+        compute dtype, channels_last when ``channels_last``)."""
+        with autocast(self.device, self.cfg.bf16):
+            return self.encoder.units(pixels, self.cfg.channels_last)
 
-    def encode(self, encoder: nn.Module, pixels: torch.Tensor) -> torch.Tensor:
-        """Features ``(B, F)`` float32 of stacks ``(B, C, H, W)``.
+    def encode_units(self, encoder: nn.Module, units: torch.Tensor) -> torch.Tensor:
+        """Features ``(B, F)`` float32 of :meth:`units` ``(B, C, H, W)``.
 
         bf16 autocast (``bf16=True``) covers the conv encoder only: the MLPs, losses and the tanh
         squashing stay in float32, where bf16 rounding would move the actor's log probabilities.
         """
         with autocast(self.device, self.cfg.bf16):
-            return encoder(self._prepare(pixels)).float()
+            return encoder.forward_units(units).float()
+
+    def encode(self, encoder: nn.Module, pixels: torch.Tensor) -> torch.Tensor:
+        """Features ``(B, F)`` float32 of stacks ``(B, C, H, W)`` in [0, 255]."""
+        return self.encode_units(encoder, self.units(pixels))
 
     def _features(self, obs: torch.Tensor) -> torch.Tensor:
         return self.encode(self.encoder, obs)
 
-    def augment_window(self, obs: torch.Tensor) -> torch.Tensor:
-        """Shift every stack of a window batch independently: ``(B, W, C, H, W)`` -> same."""
-        if not self.cfg.augment:
-            return obs
-        b, w = obs.shape[:2]
-        shifted = random_shift(obs.flatten(0, 1), pad=4, generator=self.generator)
-        return shifted.view(b, w, *obs.shape[2:])
+    def crop_window(self, obs: torch.Tensor, positions: Sequence[int]) -> dict[int, torch.Tensor]:
+        """The stacks at ``positions`` of a window batch ``(B, W, C, H, W)``, each randomly shifted.
 
-    def sac_step(self, obs: torch.Tensor, batch: Batch) -> dict[str, torch.Tensor]:
-        """Steps 1-4 of the module docstring on augmented stacks ``obs`` ``(B, W, C, H, W)``."""
-        x0, x1 = obs[:, 0], obs[:, 1]
+        Shifts are drawn for every stack of the window, ``(B * W, 2)`` in batch-major order (the
+        random numbers of shifting the flattened window as one batch), and only the stacks at
+        ``positions`` are cropped. Returns uint8 ``(B, C, H, W)`` per position; unshifted slices
+        when ``augment=False``.
+        """
+        if not self.cfg.augment:
+            return {k: obs[:, k] for k in positions}
+        b, w = obs.shape[:2]
+        shifts = draw_shifts(b * w, SHIFT_PAD, self.generator, obs.device).view(b, w, 2)
+        return {
+            k: shift_images(obs[:, k], shifts[:, k], SHIFT_PAD, validate=False) for k in positions
+        }
+
+    def prepare_window(self, obs: torch.Tensor) -> AugmentedWindow:
+        """:meth:`crop_window` of :attr:`encoded_positions` (of the first :attr:`window_agent_steps`
+        stacks of ``obs``), and their :meth:`units`."""
+        crops = self.crop_window(obs[:, : self.window_agent_steps], self.encoded_positions)
+        return AugmentedWindow(crops, {k: self.units(v) for k, v in crops.items()})
+
+    def sac_step(self, window: AugmentedWindow, batch: Batch) -> dict[str, torch.Tensor]:
+        """Steps 1-4 of the module docstring on the window's x0 and x1."""
+        x0, x1 = window.units[0], window.units[1]
         with torch.no_grad():
-            next_features = self.encode(self.encoder, x1)
-            next_target_features = self.encode(self.target_encoder, x1)
-        features = self.encode(self.encoder, x0)
+            next_features = self.encode_units(self.encoder, x1)
+            next_target_features = self.encode_units(self.target_encoder, x1)
+        features = self.encode_units(self.encoder, x0)
         metrics = self.sac.critic_step(
             features,
             batch.actions[:, 0],
@@ -373,8 +410,7 @@ class PixelSAC(_SACAgentBase):
             next_target_features,
             self.generator,
         )
-        with torch.no_grad():
-            features = self.encode(self.encoder, x0)
+        # The released code's actor sees the features of x0 from before the critic's update.
         metrics |= self.sac.actor_and_alpha_step(features, self.generator)
         self.sac.update_target_critic()
         ema_update_(self.target_encoder, self.encoder, self.cfg.tau)
@@ -382,7 +418,6 @@ class PixelSAC(_SACAgentBase):
 
     def update(self, batch: Batch) -> Metrics:
         """One SAC step on the first transition of each window."""
-        obs = self.augment_window(batch.obs[:, : self.window_agent_steps])
-        metrics = self.sac_step(obs, batch)
+        metrics = self.sac_step(self.prepare_window(batch.obs), batch)
         self.num_updates += 1
         return metrics

@@ -5,18 +5,31 @@ environment (started with ``forkserver`` or ``spawn``, never ``fork``: dm_contro
 or OSMesa hangs in forked children). The agent stays in this process; workers only step and render,
 in lock step, so several frames render at once. Each episode's seed fixes its initial state and the
 policy is deterministic, so parallel and sequential evaluation give the same returns.
+
+Each worker renders with one thread (Mesa llvmpipe's ``LP_NUM_THREADS=1``, and one OpenMP/MKL thread
+for any library that would start a pool), unless the user set those variables: workers that each
+started a pool of one thread per core only got in each other's way (1.09x for 2 workers on 2 cores),
+one thread each scales with the cores.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import traceback
 from collections.abc import Callable, Sequence
+from multiprocessing.connection import wait
 from typing import Any
 
 import numpy as np
 
-__all__ = ["EnvSpec", "EvalWorkerPool", "evaluate_sequential", "worker_context"]
+__all__ = [
+    "WORKER_THREAD_ENV",
+    "EnvSpec",
+    "EvalWorkerPool",
+    "evaluate_sequential",
+    "worker_context",
+]
 
 #: ``(task, obs_kind, overrides)``: what ``make_env`` needs to build an evaluation env.
 EnvSpec = tuple[str, str, dict[str, Any]]
@@ -54,7 +67,13 @@ def worker_context() -> Any:
     return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
+#: Thread counts of an evaluation worker, set before its renderer starts (the user's settings win).
+WORKER_THREAD_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def _worker(conn: Any, spec: EnvSpec) -> None:
+    for name, value in WORKER_THREAD_ENV.items():
+        os.environ.setdefault(name, value)
     try:
         env = _make(spec)
     except Exception:
@@ -120,26 +139,38 @@ class EvalWorkerPool:
         return len(self._conns)
 
     def evaluate(self, policy: Policy, seeds: Sequence[int]) -> list[float]:
-        """Returns of one episode per seed (in the order of ``seeds``)."""
+        """Returns of one episode per seed (in the order of ``seeds``).
+
+        Pipelined: each worker's next action is sent as soon as its observation arrives (whichever
+        worker is ready first), so the others keep stepping and rendering while the policy acts; a
+        worker whose episode ends starts the next seed at once.
+        """
         returns: list[float] = [0.0] * len(seeds)
-        for first in range(0, len(seeds), self.workers):
-            wave = list(range(first, min(first + self.workers, len(seeds))))
-            conns = self._conns[: len(wave)]
-            for conn, index in zip(conns, wave, strict=True):
-                conn.send(("reset", int(seeds[index])))
-            obs = {index: self._receive(conn) for conn, index in zip(conns, wave, strict=True)}
-            active = dict(zip(wave, conns, strict=True))
-            while active:
-                for index, conn in active.items():
-                    conn.send(("step", policy(obs[index])))
-                finished = []
-                for index, conn in active.items():
-                    obs[index], reward, done = self._receive(conn)
-                    returns[index] += reward
+        pending = iter(range(len(seeds)))
+        episode: dict[Any, int] = {}  # worker connection -> index of the seed it runs
+        starting: set[Any] = set()  # connections whose next message is a reset's observation
+        for conn, index in zip(self._conns, pending, strict=False):
+            conn.send(("reset", int(seeds[index])))
+            episode[conn] = index
+            starting.add(conn)
+        while episode:
+            for conn in wait(list(episode)):
+                if conn in starting:
+                    starting.discard(conn)
+                    obs = self._receive(conn)
+                else:
+                    obs, reward, done = self._receive(conn)
+                    returns[episode[conn]] += reward
                     if done:
-                        finished.append(index)
-                for index in finished:
-                    del active[index]
+                        following = next(pending, None)
+                        if following is None:
+                            del episode[conn]
+                        else:
+                            conn.send(("reset", int(seeds[following])))
+                            episode[conn] = following
+                            starting.add(conn)
+                        continue
+                conn.send(("step", policy(obs)))
         return returns
 
     def close(self) -> None:

@@ -1,4 +1,5 @@
-"""Random shift: within +-4 pixels, one shift per stack, symmetric borders, vectorized."""
+"""Random shift: within +-4 pixels, one shift per stack, symmetric borders, vectorized, and the same
+crops as a per-pixel gather (the implementation before the row-copy crop)."""
 
 import numpy as np
 import pytest
@@ -6,7 +7,7 @@ import torch
 from gymnasium import spaces
 
 from pisac_bench.agents import PixelSAC
-from pisac_bench.agents.augment import random_shift, shift_images
+from pisac_bench.agents.augment import random_shift, shift_images, symmetric_index
 
 
 def _coordinate_stacks(n):
@@ -50,14 +51,56 @@ def test_bad_shifts_rejected():
         shift_images(torch.zeros(1, 3, 8, 8), torch.tensor([[5, 0]]))
 
 
+def _gathered_shift(images, shifts, pad=4):
+    """The crop as one advanced-indexing gather of every pixel (the earlier implementation)."""
+    n, _, h, w = images.shape
+    rows = symmetric_index(torch.arange(h) + shifts[:, :1], h)
+    cols = symmetric_index(torch.arange(w) + shifts[:, 1:], w)
+    batch = torch.arange(n)[:, None, None]
+    out = images.permute(0, 2, 3, 1)[batch, rows[:, :, None], cols[:, None, :]]
+    return out.permute(0, 3, 1, 2).contiguous()
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_row_copy_crop_equals_the_per_pixel_gather(channels_last):
+    images = torch.randint(0, 256, (300, 9, 84, 84), dtype=torch.uint8)
+    shifts = torch.randint(-4, 5, (300, 2), generator=torch.Generator().manual_seed(1))
+    out = shift_images(images, shifts, channels_last=channels_last)
+    assert torch.equal(out, _gathered_shift(images, shifts))
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    assert out.is_contiguous(memory_format=fmt)
+    # A strided view (one stack of a window batch) crops the same.
+    window = torch.randint(0, 256, (8, 5, 9, 84, 84), dtype=torch.uint8)
+    for k in (0, 3):
+        assert torch.equal(shift_images(window[:, k], shifts[:8]), _gathered_shift(window[:, k], shifts[:8]))
+
+
+def _pixel_agent(**config):
+    space = spaces.Box(0, 255, (9, 84, 84), np.uint8)
+    return PixelSAC(space, spaces.Box(-1, 1, (1,)), seed=0, **config)
+
+
 def test_window_stacks_get_independent_shifts():
-    agent = PixelSAC(spaces.Box(0, 255, (9, 84, 84), np.uint8), spaces.Box(-1, 1, (1,)), seed=0)
+    agent = _pixel_agent()
     window = _coordinate_stacks(64 * 5).view(64, 5, 9, 84, 84)
-    out = agent.augment_window(window)
-    shifts = _recovered_shifts(out.flatten(0, 1))[:, 0].view(64, 5, 2)
+    crops = agent.crop_window(window, range(5))
+    shifts = torch.stack([_recovered_shifts(crops[k])[:, 0] for k in range(5)], dim=1)
     differs = (shifts != shifts[:, :1]).any(-1).any(-1)
     assert differs.float().mean() > 0.9
-    off = PixelSAC(
-        spaces.Box(0, 255, (9, 84, 84), np.uint8), spaces.Box(-1, 1, (1,)), seed=0, augment=False
-    )
-    assert torch.equal(off.augment_window(window), window)
+    off = _pixel_agent(augment=False)
+    assert all(torch.equal(c, window[:, k]) for k, c in off.crop_window(window, range(5)).items())
+
+
+def test_window_crops_are_the_shifts_of_the_flattened_window():
+    """The same random numbers and pixels as shifting the whole flattened window as one batch,
+    for the positions cropped (the others are skipped, not drawn differently)."""
+    agent = _pixel_agent()
+    window = torch.randint(0, 256, (16, 5, 9, 84, 84), dtype=torch.uint8)
+    reference = torch.Generator().set_state(agent.generator.get_state())
+    shifts = torch.randint(-4, 5, (16 * 5, 2), generator=reference)
+    expected = _gathered_shift(window.flatten(0, 1), shifts).view(16, 5, 9, 84, 84)
+    crops = agent.crop_window(window, (0, 1, 3, 4))
+    assert sorted(crops) == [0, 1, 3, 4]
+    for k, crop in crops.items():
+        assert torch.equal(crop, expected[:, k])
+    assert torch.equal(agent.generator.get_state(), reference.get_state())

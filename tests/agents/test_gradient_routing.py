@@ -64,11 +64,11 @@ def test_actor_loss_changes_no_encoder_weight(batch):
 
 def test_sac_step_routing_and_target_updates(batch):
     agent = _agent()
-    obs = agent.augment_window(batch.obs)
+    window = agent.prepare_window(batch.obs)
     enc0, tenc0 = _params(agent.encoder), _params(agent.target_encoder)
     tcritic0 = _params(agent.sac.target_critic)
     benc0 = _params(agent.backward_encoder)
-    agent.sac_step(obs, batch)
+    agent.sac_step(window, batch)
     enc1 = _params(agent.encoder)
     assert not _same(enc1, enc0), "the critic loss trains the encoder"
     _assert_close_list(_params(agent.target_encoder), _lerped(tenc0, enc1, 0.005))
@@ -79,7 +79,7 @@ def test_sac_step_routing_and_target_updates(batch):
 
     tenc1, tcritic1 = _params(agent.target_encoder), _params(agent.sac.target_critic)
     heads0 = _params(agent.forward_head) + _params(agent.backward_head)
-    agent.ceb_step(obs, batch)
+    agent.ceb_step(window, batch)
     enc2 = _params(agent.encoder)
     assert not _same(enc2, enc1), "the CEB loss trains the encoder"
     assert not _same(_params(agent.forward_head) + _params(agent.backward_head), heads0)
@@ -92,9 +92,9 @@ def test_sac_step_routing_and_target_updates(batch):
 def test_update_is_sac_step_then_ceb_step_on_one_batch(batch):
     a, b = _agent(), _agent()
     metrics = a.update(batch)
-    obs = b.augment_window(batch.obs)
-    b.sac_step(obs, batch)
-    b.ceb_step(obs, batch)
+    window = b.prepare_window(batch.obs)
+    b.sac_step(window, batch)
+    b.ceb_step(window, batch)
     for name, module in a._modules().items():
         assert _same(_params(module), _params(b._modules()[name])), name
     for key in ("loss/critic", "loss/actor", "loss/ceb", "ceb/I_YZ_y0_nats", "ceb/I_XZ_given_Y_y1_nats"):
@@ -171,3 +171,31 @@ def test_speed_options_keep_the_first_update(batch, options, atol):
     assert got.keys() == expected.keys()
     for key, value in expected.items():
         assert abs(got[key] - value) <= atol * max(1.0, abs(value)), (key, got[key], value)
+
+
+def test_actor_step_sees_the_features_from_before_the_critic_update(batch, monkeypatch):
+    """As the released ``train_pix``: the actor and temperature steps use the x0 features computed
+    for the critic step (before the critic's update changed the encoder), detached."""
+    agent = _agent()
+    window = agent.prepare_window(batch.obs)
+    with torch.no_grad():
+        before = agent.encode_units(agent.encoder, window.units[0])
+    seen = []
+    step = agent.sac.actor_and_alpha_step
+    monkeypatch.setattr(
+        agent.sac, "actor_and_alpha_step", lambda f, g: seen.append(f.detach().clone()) or step(f, g)
+    )
+    agent.sac_step(window, batch)
+    with torch.no_grad():
+        after = agent.encode_units(agent.encoder, window.units[0])
+    assert torch.equal(seen[0], before)
+    assert not torch.equal(seen[0], after), "the critic step changed the encoder"
+
+
+def test_the_ceb_heads_batch_norm_epsilon_is_the_released_one():
+    agent = _agent()
+    assert agent.forward_head.norm.eps == 1e-3 and agent.backward_head.norm.eps == 1e-3
+    # With epsilon 1e-3 an untrained head's tiny across-batch spread stays tiny (std << 1).
+    features = torch.randn(256, 50) * 1e-3 + torch.randn(50)
+    z = agent.backward_head(features, torch.zeros(256, 3))
+    assert z.std(0).mean() < 0.2
