@@ -4,11 +4,13 @@
   tiny initial scale) -> BatchNorm (epsilon 1e-3) with batch statistics always; the distribution
   Gaussian around the mean. The forward encoder ``e(z|x)`` conditions on the flattened actions
   ``a_t..a_{t+2}``, the backward encoder ``b(z|y)`` on the rewards ``r_t..r_{t+2}``.
-- :class:`Decoder`: the generative ablation's ``d(y, r | z)``, transposed convolutions mirroring the
-  encoder (35 -> 37 -> 39 -> 41 -> 84) and a reward MLP.
+- :class:`Decoder`: the generative ablation's decoders of ``y0`` and ``r0`` from ``z``, as the released
+  code builds them (``utils.SimpleDeconv`` and ``utils.MLP`` in train_pisac.py's generative branch).
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -58,27 +60,54 @@ class CEBHead(nn.Module):
         return self.norm(self.net(features).float())
 
 
-class Decoder(nn.Module):
-    """``z (B, Z) -> pixels (B, C, 84, 84)`` in [0, 1] units and rewards ``(B, R)``."""
+def _doubling_deconv(in_channels: int, out_channels: int) -> nn.ConvTranspose2d:
+    """Kernel 3, stride 2, 'same' padding: doubles the height and width."""
+    return nn.ConvTranspose2d(in_channels, out_channels, 3, stride=2, padding=1, output_padding=1)
 
-    def __init__(self, z_dim: int, out_channels: int, reward_dim: int, channels: int = 32) -> None:
+
+class Decoder(nn.Module):
+    """``z (B, Z) -> pixels (B, C, S, S)`` in (0, 1) and rewards ``(B, R)``: the released decoders.
+
+    Pixels (the released ``SimpleDeconv``): Dense ``Z -> P*P`` (no activation) reshaped to one
+    ``P x P`` channel, ``P = max(ceil(sqrt(Z)), ceil(S ** (1/8)))`` (8 for Z = 50, S = 84); transposed
+    convolutions of 128, 64, 32 and C filters, kernels 3, 3, 11, 3, strides 2, 2, 1, 2 ('same',
+    'same', 'valid', 'same': 8 -> 16 -> 32 -> 42 -> 84), ReLU after the first two only; a sigmoid.
+    Rewards (the released ``MLP`` with hidden dims ``(Z, Z // 2, R)``): Dense Z, ReLU, Dense Z // 2,
+    Dense R (the released MLP activates all but its last two layers).
+
+    Example:
+        >>> pixels, rewards = Decoder(z_dim=50, out_channels=9, reward_dim=3)(torch.zeros(2, 50))
+        >>> tuple(pixels.shape), tuple(rewards.shape)
+        ((2, 9, 84, 84), (2, 3))
+    """
+
+    def __init__(self, z_dim: int, out_channels: int, reward_dim: int, image_size: int = 84) -> None:
         super().__init__()
-        self.channels = channels
-        self.linear = nn.Linear(z_dim, channels * 35 * 35)
+        self.proj_size = max(math.ceil(math.sqrt(z_dim)), math.ceil(image_size ** (1 / 8)))
+        side = (4 * self.proj_size + 10) * 2
+        if side != image_size:
+            raise ValueError(
+                f"the released decoder maps a {self.proj_size}x{self.proj_size} projection to "
+                f"{side}x{side} pixels, not {image_size}x{image_size}"
+            )
+        self.proj = nn.Linear(z_dim, self.proj_size**2)
         self.deconvs = nn.Sequential(
+            _doubling_deconv(1, 128),
             nn.ReLU(),
-            nn.ConvTranspose2d(channels, channels, 3, stride=1),  # 37
+            _doubling_deconv(128, 64),
             nn.ReLU(),
-            nn.ConvTranspose2d(channels, channels, 3, stride=1),  # 39
-            nn.ReLU(),
-            nn.ConvTranspose2d(channels, channels, 3, stride=1),  # 41
-            nn.ReLU(),
-            nn.ConvTranspose2d(channels, out_channels, 3, stride=2, output_padding=1),  # 84
+            nn.ConvTranspose2d(64, 32, 11, stride=1),
+            _doubling_deconv(32, out_channels),
         )
-        self.reward = mlp(z_dim, (128,), reward_dim)
+        self.reward = nn.Sequential(
+            nn.Linear(z_dim, z_dim),
+            nn.ReLU(),
+            nn.Linear(z_dim, z_dim // 2),
+            nn.Linear(z_dim // 2, reward_dim),
+        )
         glorot_init_(self)
 
     def forward(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Predicted mean pixels ``(B, C, 84, 84)`` and rewards ``(B, R)``, float32."""
-        h = self.linear(z).view(z.shape[0], self.channels, 35, 35)
-        return self.deconvs(h).float(), self.reward(z).float()
+        """Predicted pixels ``(B, C, S, S)`` in (0, 1) and rewards ``(B, R)``, float32."""
+        h = self.proj(z).view(z.shape[0], 1, self.proj_size, self.proj_size)
+        return torch.sigmoid(self.deconvs(h).float()), self.reward(z).float()

@@ -17,6 +17,7 @@ __all__ = [
     "ceb_residual",
     "critic_loss",
     "ema_update_",
+    "generative_prediction_loss",
     "sac_critic_target",
     "temperature_loss",
     "unit_gaussian_log_prob",
@@ -164,3 +165,33 @@ def ceb_loss(
     _check_same_shape(residual_y0=residual_y0, catgen_y0=catgen_y0, residual_y1=residual_y1)
     per_sample = beta * residual_y0 - catgen_y0 + smoothing_weight * beta * residual_y1
     return per_sample.mean()
+
+
+def generative_prediction_loss(
+    pixels: torch.Tensor,
+    target_pixels: torch.Tensor,
+    rewards: torch.Tensor,
+    target_rewards: torch.Tensor,
+) -> torch.Tensor:
+    """The released generative CEB's prediction loss of ``y0`` and ``r0``, per sample.
+
+    Keras' ``mean_squared_error`` averages over the last axis, and the released code then sums the
+    pixel errors over height and width: ``sum_HW mean_C (pixels - target)^2 + mean_R (rewards -
+    target)^2``, i.e. the pixel SSE / C plus the reward SSE / R.
+
+    Args:
+        pixels, target_pixels: ``(B, C, H, W)`` in [0, 1].
+        rewards, target_rewards: ``(B, R)``.
+
+    Returns:
+        ``(B,)``.
+
+    Example:
+        >>> p, t = torch.ones(1, 2, 1, 2), torch.zeros(1, 2, 1, 2)
+        >>> generative_prediction_loss(p, t, torch.tensor([[3.0, 1.0]]), torch.zeros(1, 2))
+        tensor([7.])
+    """
+    _check_same_shape(pixels=pixels, target_pixels=target_pixels)
+    _check_same_shape(rewards=rewards, target_rewards=target_rewards)
+    pixel_term = (pixels - target_pixels).pow(2).mean(dim=1).sum(dim=(1, 2))
+    return pixel_term + (rewards - target_rewards).pow(2).mean(dim=1)

@@ -15,10 +15,12 @@ CEB pre-training (``pretrain_update``) is the CEB step alone; the SAC target enc
 
 Ablation switches (the paper's section 5): ``augment``, ``beta`` (0 = uncompressed),
 ``action_conditioning``, ``backward_rewards``, ``smoothing_weight`` (0 = the paper's equation),
-``mvsp`` (multiview self-prediction: ``y0`` is a second random shift of ``x0``, the forward head is
-not action-conditioned, the backward head takes no rewards, no ``y1`` term) and ``generative``
-(CatGen replaced by the log-likelihood of a decoder ``d(y0, r0 | z)``: unit-variance Gaussians on
-pixels in [0, 1] and on rewards, constants dropped).
+``mvsp`` (multiview self-prediction: ``y0`` is a second random shift of ``x0`` and there is no
+``y1`` term; with ``mvsp_future_rewards`` (the paper's main MVSP comparison) the forward head keeps
+its actions and the backward head the future rewards ``r0``, without it (the appendix's variant)
+neither) and ``generative`` (CatGen replaced by the released decoders of ``y0`` and ``r0`` from
+``z``, loss ``sum_HW mean_C`` pixel squared error plus ``mean_R`` reward squared error, see
+:func:`~pisac_bench.agents.losses.generative_prediction_loss`).
 """
 
 from __future__ import annotations
@@ -34,7 +36,13 @@ from torch import nn
 from pisac_bench.agents.augment import random_shift
 from pisac_bench.agents.ceb import CEBHead, Decoder
 from pisac_bench.agents.contract import Metrics
-from pisac_bench.agents.losses import catgen, ceb_loss, ceb_residual, ema_update_
+from pisac_bench.agents.losses import (
+    catgen,
+    ceb_loss,
+    ceb_residual,
+    ema_update_,
+    generative_prediction_loss,
+)
 from pisac_bench.agents.sac import SHIFT_PAD, AugmentedWindow, PixelSAC, SACConfig
 from pisac_bench.replay import Batch
 from pisac_bench.tasks import TaskSpec
@@ -67,6 +75,9 @@ class PISACConfig(SACConfig):
     """Condition the backward encoder on the rewards."""
     mvsp: bool = False
     """Multiview self-prediction target instead of the future."""
+    mvsp_future_rewards: bool = True
+    """With ``mvsp``: still condition the forward head on the actions and the backward head on the
+    future rewards (the paper's main MVSP comparison); False is the appendix's variant."""
     generative: bool = False
     """Generative variant: decode y0 and r0 from z instead of CatGen."""
 
@@ -85,8 +96,9 @@ class PISAC(PixelSAC):
             raise ValueError("mvsp needs augment=True: its target is a second random shift of x0")
         # x0, x1 for SAC; y0 (t+3) and y1 (t+4) for CEB; the stack at t+2 is never encoded.
         self.encoded_positions = (0, 1) if cfg.mvsp else (0, 1, n, n + 1)
-        forward_cond = n * self.action_dim if cfg.action_conditioning and not cfg.mvsp else 0
-        backward_cond = n if cfg.backward_rewards and not cfg.mvsp else 0
+        keeps_conditioning = not cfg.mvsp or cfg.mvsp_future_rewards
+        forward_cond = n * self.action_dim if cfg.action_conditioning and keeps_conditioning else 0
+        backward_cond = n if cfg.backward_rewards and keeps_conditioning else 0
         self.forward_head = CEBHead(cfg.feature_dim, forward_cond, cfg.z_dim, cfg.ceb_hidden)
         self.backward_head = CEBHead(cfg.feature_dim, backward_cond, cfg.z_dim, cfg.ceb_hidden)
         self.backward_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
@@ -98,7 +110,7 @@ class PISAC(PixelSAC):
         self.decoder: Decoder | None = None
         if cfg.generative:
             channels = int(observation_space.shape[0])  # type: ignore[index]
-            self.decoder = Decoder(cfg.z_dim, channels, n)
+            self.decoder = Decoder(cfg.z_dim, channels, n, int(observation_space.shape[1]))  # type: ignore[index]
             params += list(self.decoder.parameters())
         self.ceb_opt = torch.optim.Adam(params, lr=cfg.ceb_lr)
 
@@ -150,10 +162,9 @@ class PISAC(PixelSAC):
         metrics: dict[str, torch.Tensor] = {}
         if self.decoder is not None:
             pixels, rewards = self.decoder(z)
-            target_pixels = y0_pixels.float() / 255.0
-            prediction_term = -0.5 * (pixels - target_pixels).pow(2).flatten(1).sum(1)
-            prediction_term = prediction_term - 0.5 * (rewards - r0).pow(2).sum(1)
-            metrics["ceb/log_likelihood_y0_nats"] = prediction_term.detach().mean()
+            prediction_loss = generative_prediction_loss(pixels, y0_pixels.float() / 255.0, rewards, r0)
+            prediction_term = -prediction_loss
+            metrics["ceb/prediction_loss_y0"] = prediction_loss.detach().mean()
         else:
             prediction_term = catgen(z, backward_mean0)
             metrics["ceb/I_YZ_y0_nats"] = prediction_term.detach().mean()

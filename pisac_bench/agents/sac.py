@@ -351,12 +351,14 @@ class PixelSAC(_SACAgentBase):
         return {"sac": self.sac, "encoder": self.encoder, "target_encoder": self.target_encoder}
 
     def units(self, pixels: torch.Tensor) -> torch.Tensor:
-        """Stacks ``(B, C, H, W)`` in [0, 255] -> the encoders' input (``pixels / 255`` in the conv's
-        compute dtype, channels_last when ``channels_last``)."""
+        """Stacks ``(B, C, H, W)`` in [0, 255] -> the encoders' input.
+
+        ``pixels / 255`` in the conv's compute dtype, channels_last when ``channels_last``.
+        """
         with autocast(self.device, self.cfg.bf16):
             return self.encoder.units(pixels, self.cfg.channels_last)
 
-    def encode_units(self, encoder: nn.Module, units: torch.Tensor) -> torch.Tensor:
+    def encode_units(self, encoder: ConvEncoder, units: torch.Tensor) -> torch.Tensor:
         """Features ``(B, F)`` float32 of :meth:`units` ``(B, C, H, W)``.
 
         bf16 autocast (``bf16=True``) covers the conv encoder only: the MLPs, losses and the tanh
@@ -365,7 +367,7 @@ class PixelSAC(_SACAgentBase):
         with autocast(self.device, self.cfg.bf16):
             return encoder.forward_units(units).float()
 
-    def encode(self, encoder: nn.Module, pixels: torch.Tensor) -> torch.Tensor:
+    def encode(self, encoder: ConvEncoder, pixels: torch.Tensor) -> torch.Tensor:
         """Features ``(B, F)`` float32 of stacks ``(B, C, H, W)`` in [0, 255]."""
         return self.encode_units(encoder, self.units(pixels))
 
@@ -384,13 +386,13 @@ class PixelSAC(_SACAgentBase):
             return {k: obs[:, k] for k in positions}
         b, w = obs.shape[:2]
         shifts = draw_shifts(b * w, SHIFT_PAD, self.generator, obs.device).view(b, w, 2)
-        return {
-            k: shift_images(obs[:, k], shifts[:, k], SHIFT_PAD, validate=False) for k in positions
-        }
+        return {k: shift_images(obs[:, k], shifts[:, k], SHIFT_PAD, validate=False) for k in positions}
 
     def prepare_window(self, obs: torch.Tensor) -> AugmentedWindow:
-        """:meth:`crop_window` of :attr:`encoded_positions` (of the first :attr:`window_agent_steps`
-        stacks of ``obs``), and their :meth:`units`."""
+        """:meth:`crop_window` of :attr:`encoded_positions`, and their :meth:`units`.
+
+        Only the first :attr:`window_agent_steps` stacks of ``obs`` are drawn shifts for.
+        """
         crops = self.crop_window(obs[:, : self.window_agent_steps], self.encoded_positions)
         return AugmentedWindow(crops, {k: self.units(v) for k, v in crops.items()})
 

@@ -154,7 +154,8 @@ class EvalWorkerPool:
             episode[conn] = index
             starting.add(conn)
         while episode:
-            for conn in wait(list(episode)):
+            ready: list[Any] = wait(list(episode))
+            for conn in ready:
                 if conn in starting:
                     starting.discard(conn)
                     obs = self._receive(conn)

@@ -72,7 +72,9 @@ def test_row_copy_crop_equals_the_per_pixel_gather(channels_last):
     # A strided view (one stack of a window batch) crops the same.
     window = torch.randint(0, 256, (8, 5, 9, 84, 84), dtype=torch.uint8)
     for k in (0, 3):
-        assert torch.equal(shift_images(window[:, k], shifts[:8]), _gathered_shift(window[:, k], shifts[:8]))
+        assert torch.equal(
+            shift_images(window[:, k], shifts[:8]), _gathered_shift(window[:, k], shifts[:8])
+        )
 
 
 def _pixel_agent(**config):

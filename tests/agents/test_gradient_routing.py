@@ -124,6 +124,7 @@ def test_pretraining_freezes_the_sac_targets(batch):
         {"backward_rewards": False},
         {"smoothing_weight": 0.0},
         {"mvsp": True},
+        {"mvsp": True, "mvsp_future_rewards": False},
         {"generative": True},
     ],
 )
@@ -132,9 +133,13 @@ def test_ablation_switches_run(batch, switches):
     metrics = {k: float(v) for k, v in agent.update(batch).items()}
     assert all(np.isfinite(list(metrics.values())))
     if switches.get("generative"):
-        assert "ceb/log_likelihood_y0_nats" in metrics and "ceb/I_YZ_y0_nats" not in metrics
+        assert "ceb/prediction_loss_y0" in metrics and "ceb/I_YZ_y0_nats" not in metrics
     if switches.get("mvsp"):
         assert "ceb/I_XZ_given_Y_y1_nats" not in metrics
+        # The paper's main MVSP keeps the actions and future rewards; the appendix's has neither.
+        keeps = switches.get("mvsp_future_rewards", True)
+        assert agent.forward_head.conditioning_dim == (6 if keeps else 0)
+        assert agent.backward_head.conditioning_dim == (3 if keeps else 0)
     if "action_conditioning" in switches:
         assert agent.forward_head.conditioning_dim == 0
 

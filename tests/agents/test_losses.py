@@ -123,3 +123,42 @@ def test_shape_mismatch_is_an_error():
         critic_loss(T([1.0]), T([1.0, 2.0]), T([1.0]))
     with pytest.raises(ValueError, match="shapes must agree"):
         catgen(torch.zeros(4, 3), torch.zeros(4, 2))
+
+
+def test_generative_prediction_loss_by_hand():
+    """sum over H, W of the mean over channels of the pixel squared error, plus the mean over the
+    rewards of their squared error (the released Keras mean_squared_error, summed over H, W)."""
+    from pisac_bench.agents.losses import generative_prediction_loss
+
+    pixels = torch.tensor([[[[0.5, 1.0]], [[0.0, 0.25]]]])  # (1, C=2, H=1, W=2)
+    target = torch.tensor([[[[0.0, 1.0]], [[1.0, 0.75]]]])
+    # per pixel mean over C: (0.25 + 1) / 2 = 0.625 and (0 + 0.25) / 2 = 0.125; sum 0.75
+    rewards, target_rewards = torch.tensor([[1.0, 2.0, 4.0]]), torch.tensor([[0.0, 0.0, 1.0]])
+    # (1 + 4 + 9) / 3 = 14 / 3
+    got = generative_prediction_loss(pixels, target, rewards, target_rewards)
+    torch.testing.assert_close(got, torch.tensor([0.75 + 14.0 / 3.0]))
+
+
+def test_the_generative_decoders_are_the_released_ones():
+    from torch import nn
+
+    from pisac_bench.agents.ceb import Decoder
+
+    decoder = Decoder(z_dim=50, out_channels=9, reward_dim=3)
+    assert decoder.proj.out_features == 64  # an 8x8 projection
+    deconvs = [m for m in decoder.deconvs if isinstance(m, nn.ConvTranspose2d)]
+    assert [m.out_channels for m in deconvs] == [128, 64, 32, 9]
+    assert [m.kernel_size[0] for m in deconvs] == [3, 3, 11, 3]
+    assert [m.stride[0] for m in deconvs] == [2, 2, 1, 2]
+    relus = [i for i, m in enumerate(decoder.deconvs) if isinstance(m, nn.ReLU)]
+    assert relus == [1, 3]  # after the first two transposed convolutions only
+    shapes = []
+    h = decoder.proj(torch.zeros(2, 50)).view(2, 1, 8, 8)
+    for m in decoder.deconvs:
+        h = m(h)
+        if isinstance(m, nn.ConvTranspose2d):
+            shapes.append(tuple(h.shape[2:]))
+    assert shapes == [(16, 16), (32, 32), (42, 42), (84, 84)]
+    pixels, rewards = decoder(torch.randn(4, 50) * 10)
+    assert pixels.min() >= 0 and pixels.max() <= 1 and rewards.shape == (4, 3)
+    assert [m.out_features for m in decoder.reward if isinstance(m, nn.Linear)] == [50, 25, 3]
