@@ -91,9 +91,16 @@ def temperature_loss(
 
 @torch.no_grad()
 def ema_update_(target: nn.Module, online: nn.Module, tau: float) -> None:
-    """In place: every parameter and buffer ``target <- (1 - tau) * target + tau * online``."""
-    for p_target, p_online in zip(target.parameters(), online.parameters(), strict=True):
-        p_target.lerp_(p_online, tau)
+    """In place: every parameter and buffer ``target <- (1 - tau) * target + tau * online``.
+
+    The parameters go through one ``torch._foreach_lerp_`` (one fused launch per dtype and device on
+    a GPU instead of one per tensor; the same per-element ``lerp`` as ``Tensor.lerp_``).
+    """
+    targets, onlines = list(target.parameters()), list(online.parameters())
+    if len(targets) != len(onlines):
+        raise ValueError(f"{len(targets)} target parameters against {len(onlines)} online ones")
+    if targets:
+        torch._foreach_lerp_(targets, onlines, tau)
     for b_target, b_online in zip(target.buffers(), online.buffers(), strict=True):
         if b_target.dtype.is_floating_point:
             b_target.lerp_(b_online, tau)

@@ -1,5 +1,6 @@
 """The loss functions against values computed by hand."""
 
+import copy
 import math
 
 import pytest
@@ -162,3 +163,20 @@ def test_the_generative_decoders_are_the_released_ones():
     pixels, rewards = decoder(torch.randn(4, 50) * 10)
     assert pixels.min() >= 0 and pixels.max() <= 1 and rewards.shape == (4, 3)
     assert [m.out_features for m in decoder.reward if isinstance(m, nn.Linear)] == [50, 25, 3]
+
+
+def test_foreach_ema_equals_a_lerp_per_tensor_bit_for_bit():
+    """The fused ``_foreach_lerp_`` EMA against the per-tensor ``lerp_`` it replaced."""
+    torch.manual_seed(0)
+    online = nn.Sequential(nn.Linear(50, 64), nn.LayerNorm(64), nn.Linear(64, 3))
+    target, reference = nn.Sequential(*[copy.deepcopy(m) for m in online]), copy.deepcopy(online)
+    reference.load_state_dict(target.state_dict())
+    with torch.no_grad():
+        for p in online.parameters():
+            p.add_(torch.randn_like(p))
+    ema_update_(target, online, 0.005)
+    with torch.no_grad():
+        for p_ref, p_online in zip(reference.parameters(), online.parameters(), strict=True):
+            p_ref.lerp_(p_online, 0.005)
+    for got, expected in zip(target.parameters(), reference.parameters(), strict=True):
+        assert torch.equal(got, expected)
