@@ -96,7 +96,8 @@ def ema_update_(target: nn.Module, online: nn.Module, tau: float) -> None:
     The parameters go through one ``torch._foreach_lerp_`` (one fused launch per dtype and device on
     a GPU instead of one per tensor; the same per-element ``lerp`` as ``Tensor.lerp_``).
     """
-    targets, onlines = list(target.parameters()), list(online.parameters())
+    targets: list[torch.Tensor] = list(target.parameters())
+    onlines: list[torch.Tensor] = list(online.parameters())
     if len(targets) != len(onlines):
         raise ValueError(f"{len(targets)} target parameters against {len(onlines)} online ones")
     if targets:

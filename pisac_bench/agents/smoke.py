@@ -82,7 +82,8 @@ def smoke_test_agent(
             action = env.action_space.sample()
         else:
             action = checked_act(agent, obs, explore=True, action_space=action_space)
-            metrics = dict(checked_update(agent, buffer.sample(batch_size, window)))
+            batch = buffer.sample(batch_size, window, device=getattr(agent, "device", "cpu"))
+            metrics = dict(checked_update(agent, batch))
             updates += 1
         obs, reward, terminated, truncated, _ = env.step(action)
         buffer.add_step(action, float(reward), terminated, obs)

@@ -68,6 +68,25 @@ def plan_sweep(
     return plan
 
 
+def ray_resources(config: RunConfig, cluster_gpus: float) -> dict[str, int]:
+    """The Ray resources one run asks for: its torch threads as CPUs, and a GPU when it uses one.
+
+    A run uses a GPU with ``--device cuda...``, or with the automatic device on a cluster that has
+    GPUs. Ray hides the GPUs from a task that asks for none (``CUDA_VISIBLE_DEVICES=""``), so a run that
+    should train on a GPU must ask for it.
+
+    Example:
+        >>> from pisac_bench.harness.config import RunConfig
+        >>> ray_resources(RunConfig(agent="pisac", task="cartpole-swingup"), cluster_gpus=4)
+        {'num_cpus': 1, 'num_gpus': 1}
+        >>> ray_resources(RunConfig(agent="pisac", task="cartpole-swingup", device="cpu"), 4)
+        {'num_cpus': 1, 'num_gpus': 0}
+    """
+    device = (config.device or "auto").lower()
+    wants_gpu = device.startswith("cuda") or (device == "auto" and cluster_gpus > 0)
+    return {"num_cpus": int(config.torch_threads or 1), "num_gpus": 1 if wants_gpu else 0}
+
+
 def _run_one(config: RunConfig, run_dir: str, progress: str) -> SweepResult:
     from pisac_bench.harness.train import TrainingFailed, train
 
@@ -183,8 +202,14 @@ def run_sweep(
         if started_here:
             ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
         try:
-            remote = ray.remote(num_cpus=1)(_run_one)
-            pending = [remote.remote(config, str(run_dir), progress) for config, run_dir in plan]
+            cluster_gpus = float(ray.cluster_resources().get("GPU", 0.0))
+            pending = []
+            for config, run_dir in plan:
+                resources = ray_resources(config, cluster_gpus)
+                remote = ray.remote(num_cpus=resources["num_cpus"], num_gpus=resources["num_gpus"])(
+                    _run_one
+                )
+                pending.append(remote.remote(config, str(run_dir), progress))
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 done(ray.get(ready[0]))
