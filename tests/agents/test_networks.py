@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 from torch import nn
 
@@ -108,3 +109,32 @@ def test_compiled_encoder_matches_eager():
     assert torch.equal(compiled(single), eager(single))
     with torch.no_grad():  # the no-grad (target encoder) path agrees too
         torch.testing.assert_close(compiled(pixels), eager(pixels), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_compiled_frn_kernels_match_the_eager_ones(dtype):
+    """The four FRN kernels through torch.compile against their eager ops, channels_last, with a
+    non-zero threshold: the TLU mask must agree (inductor does not round ``tau.to(bf16)`` inside a
+    kernel, so the kernels compare against a threshold rounded beforehand)."""
+    from pisac_bench.agents.networks import _FRNTLUFunction
+
+    torch.manual_seed(0)
+    x = torch.randn(8, 32, 13, 13).to(dtype).contiguous(memory_format=torch.channels_last)
+    grad_out = torch.randn_like(x)
+    params = [torch.rand(32) + 0.5, torch.randn(32) * 0.1, torch.randn(32) * 0.1]
+    results = []
+    for compiled in (False, True):
+        xs = x.detach().requires_grad_()
+        ps = [p.detach().requires_grad_() for p in params]
+        out = _FRNTLUFunction.apply(xs, *ps, 1e-6, compiled)
+        out.backward(grad_out)
+        results.append((out.detach(), xs.grad, *(p.grad for p in ps)))
+    (out_e, gx_e, *gp_e), (out_c, gx_c, *gp_c) = results
+    assert out_c.dtype == dtype and out_c.is_contiguous(memory_format=torch.channels_last)
+    tau = params[2].to(dtype).view(1, -1, 1, 1)
+    assert torch.equal(out_c > tau, out_e > tau), "the TLU masks differ"
+    tol = {"rtol": 2e-2, "atol": 2e-2} if dtype == torch.bfloat16 else {"rtol": 1e-4, "atol": 1e-5}
+    torch.testing.assert_close(out_c.float(), out_e.float(), **tol)
+    torch.testing.assert_close(gx_c.float(), gx_e.float(), **tol)
+    for got, expected in zip(gp_c, gp_e, strict=True):
+        torch.testing.assert_close(got, expected, rtol=1e-3, atol=1e-3)
