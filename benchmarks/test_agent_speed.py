@@ -94,7 +94,7 @@ def _recorded_convolutions(agent, batch):
     finally:
         for h in handles:
             h.remove()
-    per_pass = 4
+    per_pass = sum(1 for m in agent.encoder.modules() if isinstance(m, nn.Conv2d))
     assert len(calls) % per_pass == 0, len(calls)
     return [calls[i : i + per_pass] for i in range(0, len(calls), per_pass)]
 

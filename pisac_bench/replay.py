@@ -65,7 +65,7 @@ def stacks_from_frames(frames: torch.Tensor, frame_stack: int) -> torch.Tensor:
 
 
 class ReplayBuffer:
-    """Frame-deduplicated ring buffer with window sampling (DESIGN.md section 5).
+    """Frame-deduplicated ring buffer with window sampling.
 
     Args:
         frame_shape: shape of one stored frame, ``(3, 84, 84)`` for pixels, ``(D,)`` for states.

@@ -1,7 +1,7 @@
 """The protocol table: the 9 benchmark tasks of PI-SAC and the settings every wrapper uses.
 
 This module is data. The settings are those of the PI-SAC paper (Lee et al., NeurIPS 2020, section 4.1
-and appendix A) and its released code; see ``DESIGN.md`` section 3.
+and appendix A) and its released code; the README states the protocol.
 
 Units: ``*_agent_steps`` count actions chosen by the agent, ``*_env_steps`` count dm_control control
 steps (env steps = agent steps x action repeat), ``*_updates`` count gradient steps.
@@ -29,7 +29,7 @@ __all__ = [
 #: Bump when anything that changes scores changes (the table, the wrapper settings, evaluation).
 PROTOCOL_VERSION = "1.0"
 
-#: Settings shared by every task (DESIGN.md section 3).
+#: Settings shared by every task (the README's protocol).
 WRAPPER_SETTINGS: dict[str, int | str | bool] = {
     "image_height": 84,
     "image_width": 84,
@@ -107,7 +107,7 @@ def _row(name, ar, collect, pretrain, gs, every, p100, p500=None) -> TaskSpec:
     )
 
 
-#: The 9 benchmark tasks (DESIGN.md section 3; scores from PI-SAC Table 1).
+#: The 9 benchmark tasks (scores from PI-SAC Table 1).
 TASKS: dict[str, TaskSpec] = {
     spec.name: spec
     for spec in (

@@ -5,7 +5,7 @@ import pytest
 from pisac_bench.harness import EvalSchedule, agent_steps_to_env_steps, env_steps_to_agent_steps
 from pisac_bench.tasks import TASKS, get_task, protocol_hash
 
-# DESIGN.md section 3, typed in again as the independent oracle.
+# The protocol table of the PI-SAC paper (appendix A, Table 1), typed in again as the independent oracle.
 TABLE = """
 cartpole-swingup 4 1000 5000 2 1000 816 72
 cartpole-balance_sparse 2 1000 5000 2 1000 1000 0

@@ -350,11 +350,6 @@ class ConvEncoder(nn.Module):
             h = h.flatten(1)
         return self.norm(nn.functional.linear(h, weight, self.linear.bias).float())
 
-    def forward_conv(self, pixels: torch.Tensor) -> torch.Tensor:
-        """``(B, C, 84, 84)`` uint8 or float in [0, 255] -> ``(B, 32, 35, 35)``."""
-        channels_last = pixels.is_contiguous(memory_format=torch.channels_last)
-        return self.convs(self.units(pixels, channels_last))
-
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         """``(B, C, 84, 84)`` in [0, 255] (uint8 or float) -> ``(B, 50)``."""
         channels_last = pixels.is_contiguous(memory_format=torch.channels_last)

@@ -94,8 +94,9 @@ class PISAC(PixelSAC):
         cfg, n = self.cfg, PREDICT_AGENT_STEPS
         if cfg.mvsp and not cfg.augment:
             raise ValueError("mvsp needs augment=True: its target is a second random shift of x0")
-        # x0, x1 for SAC; y0 (t+3) and y1 (t+4) for CEB; the stack at t+2 is never encoded.
-        self.encoded_positions = (0, 1) if cfg.mvsp else (0, 1, n, n + 1)
+        # CEB encodes x0, y0 (t+3) and y1 (t+4), SAC x0 and x1; the stack at t+2 never.
+        self.ceb_positions = (0,) if cfg.mvsp else (0, n, n + 1)
+        self.encoded_positions = tuple(sorted({0, 1, *self.ceb_positions}))
         keeps_conditioning = not cfg.mvsp or cfg.mvsp_future_rewards
         forward_cond = n * self.action_dim if cfg.action_conditioning and keeps_conditioning else 0
         backward_cond = n if cfg.backward_rewards and keeps_conditioning else 0
@@ -189,5 +190,5 @@ class PISAC(PixelSAC):
         return metrics
 
     def pretrain_update(self, batch: Batch) -> Metrics:
-        """One CEB-only step (the SAC target encoder is not updated)."""
-        return self.ceb_step(self.prepare_window(batch.obs), batch)
+        """One CEB-only step (the SAC target encoder is not updated); x1 is not cropped."""
+        return self.ceb_step(self.prepare_window(batch.obs, self.ceb_positions), batch)

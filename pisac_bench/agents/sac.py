@@ -388,12 +388,17 @@ class PixelSAC(_SACAgentBase):
         shifts = draw_shifts(b * w, SHIFT_PAD, self.generator, obs.device).view(b, w, 2)
         return {k: shift_images(obs[:, k], shifts[:, k], SHIFT_PAD, validate=False) for k in positions}
 
-    def prepare_window(self, obs: torch.Tensor) -> AugmentedWindow:
-        """:meth:`crop_window` of :attr:`encoded_positions`, and their :meth:`units`.
+    def prepare_window(
+        self, obs: torch.Tensor, positions: Sequence[int] | None = None
+    ) -> AugmentedWindow:
+        """:meth:`crop_window` of ``positions`` and their :meth:`units`.
 
-        Only the first :attr:`window_agent_steps` stacks of ``obs`` are drawn shifts for.
+        ``positions`` defaults to :attr:`encoded_positions`. Shifts are drawn for the first :attr:`window_agent_steps` stacks of ``obs``, whichever
+        positions are cropped, so the random stream does not depend on ``positions``.
         """
-        crops = self.crop_window(obs[:, : self.window_agent_steps], self.encoded_positions)
+        if positions is None:
+            positions = self.encoded_positions
+        crops = self.crop_window(obs[:, : self.window_agent_steps], positions)
         return AugmentedWindow(crops, {k: self.units(v) for k, v in crops.items()})
 
     def sac_step(self, window: AugmentedWindow, batch: Batch) -> dict[str, torch.Tensor]:

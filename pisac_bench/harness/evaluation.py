@@ -8,8 +8,8 @@ policy is deterministic, so parallel and sequential evaluation give the same ret
 
 Each worker renders with one thread (Mesa llvmpipe's ``LP_NUM_THREADS=1``, and one OpenMP/MKL thread
 for any library that would start a pool), unless the user set those variables: workers that each
-started a pool of one thread per core only got in each other's way (1.09x for 2 workers on 2 cores),
-one thread each scales with the cores.
+started a pool of one thread per core got in each other's way (2 workers on 2 cores were 1.09x
+faster than sequential; with one thread each and pipelining, 1.2-1.7x, see benchmarks/README.md).
 """
 
 from __future__ import annotations
