@@ -71,8 +71,7 @@ def _cmd_env(args: argparse.Namespace) -> int:
         env_steps += info["env_steps"]
         if terminated or truncated:
             obs, _ = env.reset()
-    settings = env.unwrapped.settings  # type: ignore[attr-defined]
-    print(f"task {args.task} ({args.obs}), action repeat {settings.action_repeat}")
+    print(f"task {args.task} ({args.obs}), action repeat {env.settings.action_repeat}")
     print(f"observation space {env.observation_space}; one observation: {obs.shape} {obs.dtype}")
     print(f"action space {env.action_space}")
     print(f"{args.agent_steps} random agent steps = {env_steps} env steps, return {total_reward:.3f}")
@@ -91,20 +90,20 @@ def _cmd_agents(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_agent(args: argparse.Namespace) -> int:
-    from pisac_bench.agents.smoke import smoke_test_agent
+    from pisac_bench.harness.check_agent import check_agent
 
-    report = smoke_test_agent(
+    report = check_agent(
         args.agent,
         args.task,
         random_agent_steps=args.random_agent_steps,
         agent_steps=args.agent_steps,
         seed=args.seed,
         device=args.device,
-        batch_size=args.batch_size,
+        agent_config=_key_values(args.agent_config, "--agent-config"),
     )
     print(
-        f"agent {report.agent} passed on {report.task}: {report.agent_steps} agent steps, "
-        f"{report.updates} updates; last metrics:"
+        f"agent {report.agent} passed on {report.task} ({report.device}): {report.agent_steps} "
+        f"agent steps, {report.updates} updates; last metrics:"
     )
     for key, value in sorted(report.last_metrics.items()):
         print(f"  {key} = {value:.6g}")
@@ -326,7 +325,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="cartpole-swingup")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default=None, help="cpu, cuda, cuda:N (default: CUDA when present)")
-    p.add_argument("--batch-size", type=int, default=32, help="windows per update (small for speed)")
+    p.add_argument(
+        "--agent-config",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="agent options, as train takes them (e.g. batch_size=32 for a quicker check)",
+    )
     p.add_argument("--random-agent-steps", type=int, default=20)
     p.add_argument("--agent-steps", type=int, default=5, help="agent steps with act + update")
     p.set_defaults(func=_cmd_check_agent)

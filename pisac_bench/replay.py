@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-__all__ = ["Batch", "ReplayBuffer", "stacks_from_frames"]
+__all__ = ["Batch", "ReplayBuffer", "replay_for_spaces", "stacks_from_frames"]
 
 
 class Batch(NamedTuple):
@@ -318,3 +318,35 @@ class ReplayBuffer:
             self._episode_start,
         )
         return sum(a.nbytes for a in arrays) / self.capacity
+
+
+def replay_for_spaces(
+    observation_space: Any,
+    action_space: Any,
+    capacity: int,
+    *,
+    frame_stack: int | None = None,
+    seed: int | None = None,
+) -> ReplayBuffer:
+    """A replay buffer for an env's spaces: pixel stacks of ``frame_stack`` frames, or states.
+
+    Pixels: ``observation_space`` is a uint8 ``(C * frame_stack, H, W)`` stack and each slot keeps
+    its newest ``(C, H, W)`` frame. States (``frame_stack`` None): each slot keeps the observation.
+
+    Example:
+        >>> from gymnasium.spaces import Box
+        >>> pixels = Box(0, 255, (9, 84, 84), np.uint8)
+        >>> buffer = replay_for_spaces(pixels, Box(-1, 1, (1,)), 1000, frame_stack=3)
+        >>> buffer.frame_shape, buffer.frame_stack
+        ((3, 84, 84), 3)
+        >>> replay_for_spaces(Box(-1, 1, (5,)), Box(-1, 1, (1,)), 1000).frame_shape
+        (5,)
+    """
+    action_dim = int(action_space.shape[0])
+    shape = tuple(int(n) for n in observation_space.shape)
+    if frame_stack is None:
+        return ReplayBuffer(shape, np.float32, action_dim, capacity, seed=seed)
+    if shape[0] % frame_stack:
+        raise ValueError(f"a stack of {frame_stack} frames cannot have {shape[0]} channels")
+    frame_shape = (shape[0] // frame_stack, *shape[1:])
+    return ReplayBuffer(frame_shape, np.uint8, action_dim, capacity, frame_stack=frame_stack, seed=seed)

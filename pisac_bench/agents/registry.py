@@ -13,6 +13,7 @@ from typing import Any
 
 from pisac_bench.agents.checks import validate_agent_class
 from pisac_bench.agents.contract import Agent
+from pisac_bench.agents.device import resolve_device
 
 __all__ = ["REFERENCE_AGENTS", "agent_names", "make_agent", "resolve_agent_class"]
 
@@ -83,6 +84,12 @@ def make_agent(
     device: Any = None,
     **config: Any,
 ) -> Agent:
-    """Build an agent by name (see :func:`resolve_agent_class`) for an env's spaces."""
+    """Build an agent by name (see :func:`resolve_agent_class`) for an env's spaces.
+
+    The constructor is called as the harness calls it: ``cls(observation_space, action_space, *,
+    seed=seed, device=NAME, **config)``, with ``NAME`` the resolved device (``"cpu"``, ``"cuda"``,
+    ``"cuda:1"``; ``device`` None picks CUDA when present), never None.
+    """
     cls = resolve_agent_class(name)
-    return cls(observation_space, action_space, seed=seed, device=device, **config)  # type: ignore[call-arg]
+    resolved = str(resolve_device(device))
+    return cls(observation_space, action_space, seed=seed, device=resolved, **config)  # type: ignore[call-arg]

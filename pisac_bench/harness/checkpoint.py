@@ -13,9 +13,11 @@ training env's state is its task's random state alone.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,11 +26,33 @@ import torch
 
 from pisac_bench.harness.records import atomic_write_json
 
-__all__ = ["CheckpointError", "load_checkpoint", "save_checkpoint"]
+__all__ = [
+    "CheckpointError",
+    "LoopState",
+    "has_checkpoint",
+    "load_checkpoint",
+    "restore_run",
+    "save_checkpoint",
+    "save_run",
+    "state_sha256",
+]
 
 
 class CheckpointError(ValueError):
     """A checkpoint is missing a file, truncated, corrupt, or of another run."""
+
+
+@dataclass
+class LoopState:
+    """Counters of the train loop (all restored from a checkpoint)."""
+
+    agent_steps: int = 0
+    env_steps: int = 0
+    updates: int = 0
+    pretrain_updates: int = 0
+    episodes: int = 0
+    evals_done: int = 0
+    next_checkpoint_env_steps: int = 0
 
 
 def _sha256(path: Path) -> str:
@@ -171,3 +195,45 @@ def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
             f"checkpoint in {source} cannot be read ({type(error).__name__}: {error}); {hint}"
         ) from error
     return state, frames
+
+
+def save_run(
+    directory: Path, loop: LoopState, agent: Any, buffer: Any, env: Any, action_rng: np.random.Generator
+) -> None:
+    """Checkpoint a run at an episode end: its counters, agent, replay, and random streams.
+
+    ``env`` is the training env (a :class:`~pisac_bench.wrappers.ProtocolEnv` or a fake with its
+    ``task_random_state``); ``action_rng`` draws the collection's random actions.
+    """
+    state = {
+        "loop": dataclasses.asdict(loop),
+        "agent": agent.state_dict(),
+        "replay": buffer.state_arrays(),
+        "task_random": env.task_random_state(),
+        "action_rng": action_rng.bit_generator.state,
+    }
+    save_checkpoint(directory, state, buffer.stored_frames)
+
+
+def restore_run(
+    directory: Path, agent: Any, buffer: Any, env: Any, action_rng: np.random.Generator
+) -> LoopState:
+    """Load the checkpoint in ``directory`` into the run's objects; returns its counters.
+
+    Raises:
+        CheckpointError: the checkpoint is damaged, or the agent cannot load its state.
+    """
+    state, frames = load_checkpoint(directory)
+    try:
+        loop = LoopState(**state["loop"])
+        agent.load_state_dict(state["agent"])
+    except Exception as error:
+        raise CheckpointError(
+            f"the agent cannot load the checkpoint's state in {directory} "
+            f"({type(error).__name__}: {error}); delete {directory} to restart the run from scratch"
+        ) from error
+    replay = {k: (v.numpy() if hasattr(v, "numpy") else v) for k, v in state["replay"].items()}
+    buffer.load_state(replay, frames)
+    env.set_task_random_state(state["task_random"])
+    action_rng.bit_generator.state = state["action_rng"]
+    return loop

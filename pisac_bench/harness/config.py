@@ -124,6 +124,7 @@ class ResolvedRun:
     updates_per_agent_step: int
     eval_every_env_steps: int
     eval_workers: int
+    pretrain_updates: int
     off_protocol_reasons: tuple[str, ...]
 
 
@@ -135,12 +136,22 @@ def _positive(value: Any, name: str, allow_zero: bool = False) -> int:
 
 
 def resolve_run(
-    config: RunConfig, obs_kind: str, env_off_protocol: tuple[str, ...], action_repeat: int
+    config: RunConfig,
+    obs_kind: str,
+    env_off_protocol: tuple[str, ...],
+    action_repeat: int,
+    agent_pretrain_updates: int = 0,
 ) -> ResolvedRun:
-    """Fill the protocol's values into ``config`` and collect the off-protocol reasons.
+    """Fill the protocol's values into ``config`` and collect every off-protocol reason of the run.
 
     ``obs_kind`` is the agent's, ``env_off_protocol`` and ``action_repeat`` those of the env
-    ``make_env`` built for it.
+    ``make_env`` built for it, ``agent_pretrain_updates`` the pre-training steps the agent asks for
+    the task (a ``pretrain_updates`` override that differs is off-protocol).
+
+    Example:
+        >>> run = resolve_run(RunConfig("pisac", "cartpole-swingup", pretrain_updates=3), "pixels", (), 8, 5000)
+        >>> run.pretrain_updates, run.off_protocol_reasons
+        (3, ("pretrain_updates 3 != agent's 5000",))
     """
     spec = TASKS.get(config.task)
     reasons = list(env_off_protocol)
@@ -151,8 +162,11 @@ def resolve_run(
     _positive(config.replay_capacity, "replay_capacity")
     if config.max_wall_s is not None and not config.max_wall_s > 0:
         raise ValueError(f"max_wall_s must be > 0 seconds, got {config.max_wall_s!r}")
+    pretrain = agent_pretrain_updates
     if config.pretrain_updates is not None:
-        _positive(config.pretrain_updates, "pretrain_updates", allow_zero=True)
+        pretrain = _positive(config.pretrain_updates, "pretrain_updates", allow_zero=True)
+        if pretrain != agent_pretrain_updates:
+            reasons.append(f"pretrain_updates {pretrain} != agent's {agent_pretrain_updates}")
 
     def pick(value: int | None, protocol: int | None, name: str, allow_zero: bool) -> int:
         if value is None:
@@ -202,5 +216,6 @@ def resolve_run(
         updates_per_agent_step=updates,
         eval_every_env_steps=every,
         eval_workers=workers,
+        pretrain_updates=pretrain,
         off_protocol_reasons=tuple(reasons),
     )

@@ -28,6 +28,7 @@ __all__ = [
     "EnvSpec",
     "EvalWorkerPool",
     "evaluate_sequential",
+    "make_eval_env",
     "worker_context",
 ]
 
@@ -36,13 +37,20 @@ EnvSpec = tuple[str, str, dict[str, Any]]
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-def _make(spec: EnvSpec) -> Any:
-    from pisac_bench.wrappers import make_env
+def make_eval_env(spec: EnvSpec, env_factory: Callable[..., Any] | None = None) -> Any:
+    """The env of ``spec``, built by ``env_factory`` (default ``make_env``) with no seed of its own.
 
+    ``env_factory`` is called as ``make_env`` is; a worker process gets it by pickling (a module-level
+    function).
+    """
     task, obs_kind, overrides = spec
     if obs_kind not in ("pixels", "states"):
         raise ValueError(f"obs kind must be 'pixels' or 'states', got {obs_kind!r}")
-    return make_env(task, obs=obs_kind, **overrides)  # type: ignore[arg-type]
+    if env_factory is None:
+        from pisac_bench.wrappers import make_env
+
+        env_factory = make_env
+    return env_factory(task, obs=obs_kind, **overrides)  # type: ignore[arg-type]
 
 
 def run_episode(env: Any, policy: Policy, seed: int) -> float:
@@ -71,11 +79,11 @@ def worker_context() -> Any:
 WORKER_THREAD_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def _worker(conn: Any, spec: EnvSpec) -> None:
+def _worker(conn: Any, spec: EnvSpec, env_factory: Callable[..., Any] | None) -> None:
     for name, value in WORKER_THREAD_ENV.items():
         os.environ.setdefault(name, value)
     try:
-        env = _make(spec)
+        env = make_eval_env(spec, env_factory)
     except Exception:
         conn.send(("error", traceback.format_exc()))
         return
@@ -108,14 +116,16 @@ class EvalWorkerPool:
         2
     """
 
-    def __init__(self, spec: EnvSpec, workers: int) -> None:
+    def __init__(
+        self, spec: EnvSpec, workers: int, env_factory: Callable[..., Any] | None = None
+    ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         ctx = worker_context()
         self._conns, self._procs = [], []
         for _ in range(workers):
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, spec), daemon=True)
+            proc = ctx.Process(target=_worker, args=(child, spec, env_factory), daemon=True)
             proc.start()
             child.close()
             self._conns.append(parent)

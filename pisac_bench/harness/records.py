@@ -5,6 +5,7 @@ Files:
     evals.json     per evaluation point: env_steps, agent_steps, the 10 episode returns, their mean
     metrics.jsonl  training metrics (means over windows of updates), one JSON object per line
     summary.json   status (running / finished / failed), reason, progress, milestone scores
+    traceback.txt  the full traceback of a run that failed (the summary has its last line)
     checkpoint/    the latest checkpoint (see :mod:`pisac_bench.harness.checkpoint`)
     superseded-<UTC time>/  the files of an earlier try that had to start over (its checkpoint was
                    gone); kept, never read as a run
@@ -22,7 +23,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from pisac_bench.errors import AgentError
+
 __all__ = [
+    "MetricWriter",
     "RunRecord",
     "RunRecordError",
     "atomic_write_json",
@@ -185,3 +191,77 @@ class RunRecord:
         """Set the status to failed with ``reason``, keeping the rest of the summary."""
         summary = self.summary() if self.summary_path.exists() else {}
         self.write_summary({**summary, "status": "failed", "reason": reason})
+
+    def write_traceback(self, text: str) -> Path:
+        """Write ``traceback.txt`` (the full traceback of a failure); returns its path."""
+        path = self.dir / "traceback.txt"
+        atomic_write_text(path, text)
+        return path
+
+
+class MetricWriter:
+    """Training metrics: averaged over windows of updates, checked for NaN, kept as metrics.jsonl lines.
+
+    ``add`` takes an update's metrics as the agent gave them (floats or 0-dim tensors, read lazily);
+    ``flush`` reads the window at once, one host synchronisation, and appends its means as a line
+    with the run's counters. With ``tensorboard_dir`` every line also goes to TensorBoard.
+    """
+
+    def __init__(
+        self,
+        agent: str,
+        every_updates: int,
+        lines: list[dict[str, Any]] | None = None,
+        tensorboard_dir: Path | None = None,
+    ) -> None:
+        self.agent, self.every_updates = agent, every_updates
+        self.lines: list[dict[str, Any]] = list(lines or [])
+        self._pending: list[Any] = []
+        self._tensorboard: Any = None
+        if tensorboard_dir is not None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError as error:
+                raise ValueError(
+                    "tensorboard=True needs the tensorboard package: pip install tensorboard"
+                ) from error
+            self._tensorboard = SummaryWriter(str(tensorboard_dir))
+
+    def add(self, metrics: Any, counters: dict[str, int]) -> None:
+        """One update's metrics; a full window is flushed with ``counters`` (updates, env steps, ...)."""
+        self._pending.append(metrics)
+        if len(self._pending) >= self.every_updates:
+            self.flush(counters)
+
+    def flush(self, counters: dict[str, int]) -> None:
+        """Append the pending window's means as a line (nothing if none is pending).
+
+        Raises:
+            AgentError: a mean is NaN or infinite (the line names the update count).
+        """
+        from pisac_bench.agents.checks import metrics_to_floats
+
+        if not self._pending:
+            return
+        keys = sorted({k for m in self._pending for k in m})
+        rows = [metrics_to_floats(m) for m in self._pending]
+        means = {k: float(np.mean([r[k] for r in rows if k in r])) for k in keys}
+        bad = {k: v for k, v in means.items() if not math.isfinite(v)}
+        if bad:
+            raise AgentError(
+                f"{self.agent} gave non-finite training metrics {bad} by update {counters['updates']}"
+            )
+        self.lines.append({**counters, **means})
+        self._pending = []
+        for key, value in means.items():
+            self.scalar(key, value, counters["env_steps"])
+
+    def scalar(self, key: str, value: float, env_steps: int) -> None:
+        """One value at ``env_steps`` to TensorBoard (when on)."""
+        if self._tensorboard is not None:
+            self._tensorboard.add_scalar(key, value, env_steps)
+
+    def close(self) -> None:
+        """Close TensorBoard's writer."""
+        if self._tensorboard is not None:
+            self._tensorboard.close()

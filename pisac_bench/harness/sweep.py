@@ -21,6 +21,7 @@ from typing import Any
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.evaluation import worker_context
 from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.resume import plan_resume
 
 __all__ = ["SweepResult", "default_run_dir", "plan_sweep", "run_sweep"]
 
@@ -87,19 +88,16 @@ def ray_resources(config: RunConfig, cluster_gpus: float) -> dict[str, int]:
     return {"num_cpus": int(config.torch_threads or 1), "num_gpus": 1 if wants_gpu else 0}
 
 
-def _run_one(config: RunConfig, run_dir: str, progress: str) -> SweepResult:
+def _run_one(
+    config: RunConfig, run_dir: str, progress: str, env_factory: Callable[..., Any] | None = None
+) -> SweepResult:
     from pisac_bench.harness.train import TrainingFailed, train
 
-    record = RunRecord(run_dir)
     base = (config.agent, config.task, config.seed, run_dir)
     try:
-        before = record.summary() if record.exists() else {}
-        # Finished at this budget: skipped. Finished at a smaller one: extended (or run again).
-        finished_before = (
-            before.get("status") == "finished"
-            and before.get("budget_env_steps") == config.budget_env_steps
-        )
-        summary = train(config, run_dir, progress=progress)
+        # Finished with at least this budget: skipped. With a smaller one: extended (or run again).
+        finished_before = plan_resume(RunRecord(run_dir), config).action == "finished"
+        summary = train(config, run_dir, progress=progress, env_factory=env_factory)
     except TrainingFailed as error:
         return SweepResult(*base, "failed", str(error))
     except (ValueError, RuntimeError) as error:
@@ -134,6 +132,7 @@ def _run_pool(
     workers: int,
     done: Callable[[SweepResult], None],
     progress: str,
+    env_factory: Callable[..., Any] | None,
 ) -> None:
     """The runs in a pool of ``workers`` processes.
 
@@ -144,7 +143,10 @@ def _run_pool(
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context())
     try:
         with _sigterm_as_interrupt():
-            futures = [pool.submit(_run_one, config, str(run_dir), progress) for config, run_dir in plan]
+            futures = [
+                pool.submit(_run_one, config, str(run_dir), progress, env_factory)
+                for config, run_dir in plan
+            ]
             for future in concurrent.futures.as_completed(futures):
                 done(future.result())
     except BaseException:
@@ -163,8 +165,12 @@ def run_sweep(
     address: str | None = None,
     on_result: Any = None,
     progress: str = "lines",
+    env_factory: Callable[..., Any] | None = None,
 ) -> list[SweepResult]:
     """Run every planned run; ``on_result(result)`` is called as each ends.
+
+    ``env_factory`` builds the envs as ``make_env`` does (the default); with process workers or
+    Ray it must be picklable (a module-level function).
 
     ``progress``: ``lines`` (each run writes a line per evaluation to stderr, prefixed with its
     agent, task and seed; with Ray, to the workers' logs) or ``off``.
@@ -189,9 +195,9 @@ def run_sweep(
             ]
         if workers == 1:
             for config, run_dir in plan:
-                done(_run_one(config, str(run_dir), progress))
+                done(_run_one(config, str(run_dir), progress, env_factory))
             return results
-        _run_pool(plan, workers, done, progress)
+        _run_pool(plan, workers, done, progress, env_factory)
         return results
     if backend == "ray":
         try:
@@ -209,7 +215,7 @@ def run_sweep(
                 remote = ray.remote(num_cpus=resources["num_cpus"], num_gpus=resources["num_gpus"])(
                     _run_one
                 )
-                pending.append(remote.remote(config, str(run_dir), progress))
+                pending.append(remote.remote(config, str(run_dir), progress, env_factory))
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 done(ray.get(ready[0]))

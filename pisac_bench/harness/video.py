@@ -25,11 +25,6 @@ def video_path(run_dir: Path, env_steps: int) -> Path:
     return Path(run_dir) / "videos" / f"eval_{env_steps:08d}_env_steps.mp4"
 
 
-def _render(env: Any, height: int, width: int) -> np.ndarray:
-    base = env.unwrapped
-    return base.physics.render(height, width, camera_id=base.settings.camera_id)
-
-
 def record_episode_video(
     env: Any,
     policy: Callable[[np.ndarray], np.ndarray],
@@ -43,7 +38,7 @@ def record_episode_video(
     """Run one episode from ``env.reset(seed=seed)`` and write it to ``path`` as MP4.
 
     Args:
-        env: an env from ``make_env`` (pixels or states).
+        env: an env from ``make_env`` (pixels or states): it renders the view with ``render_view``.
         policy: observation → action (the deterministic policy).
         seed: the episode's reset seed.
         path: the MP4 file to write (written to a temporary name, then renamed).
@@ -71,13 +66,13 @@ def record_episode_video(
     frames, total = 0, 0.0
     try:
         obs, _ = env.reset(seed=seed)
-        writer.write(cv2.cvtColor(_render(env, height, width), cv2.COLOR_RGB2BGR))
+        writer.write(cv2.cvtColor(env.render_view(height, width), cv2.COLOR_RGB2BGR))
         frames, done = 1, False
         while not done:
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
             total += float(reward)
             done = terminated or truncated
-            writer.write(cv2.cvtColor(_render(env, height, width), cv2.COLOR_RGB2BGR))
+            writer.write(cv2.cvtColor(env.render_view(height, width), cv2.COLOR_RGB2BGR))
             frames += 1
     finally:
         writer.release()

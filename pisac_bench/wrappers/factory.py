@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass, field
-from typing import Literal
 
 import gymnasium as gym
 
@@ -13,33 +11,10 @@ from pisac_bench.wrappers.action_repeat import ActionRepeat
 from pisac_bench.wrappers.dm_control_env import DMControlEnv, suite_task_names
 from pisac_bench.wrappers.frame_stack import FrameStack
 from pisac_bench.wrappers.pixels import PixelObservation
+from pisac_bench.wrappers.protocol_env import ProtocolEnv
+from pisac_bench.wrappers.settings import EnvSettings, ObsKind
 
 __all__ = ["EnvSettings", "make_env", "resolve_env_settings"]
-
-ObsKind = Literal["pixels", "states"]
-
-
-@dataclass(frozen=True)
-class EnvSettings:
-    """The resolved settings of an environment built by :func:`make_env`.
-
-    ``off_protocol`` is True when the task is not one of the 9 benchmark tasks or any setting
-    differs from the protocol; ``off_protocol_reasons`` says which.
-    """
-
-    task: str
-    obs: ObsKind
-    action_repeat: int
-    frame_stack: int
-    image_height: int
-    image_width: int
-    camera_id: int
-    off_protocol_reasons: tuple[str, ...] = field(default=())
-
-    @property
-    def off_protocol(self) -> bool:
-        """Whether results of this env can be compared with the protocol's."""
-        return bool(self.off_protocol_reasons)
 
 
 def _positive_int(value: object, what: str) -> int:
@@ -145,12 +120,12 @@ def make_env(
     frame_stack: int | None = None,
     image_size: int | tuple[int, int] | None = None,
     camera_id: int | None = None,
-) -> gym.Env:
+) -> ProtocolEnv:
     """Build a protocol environment for ``task`` (``"cheetah-run"``).
 
     Pixels: ``(9, 84, 84)`` uint8, the last 3 rendered frames, oldest first. States: the flattened
     float32 observation in the suite's key order. Overrides change a setting and mark the env
-    off-protocol (``env.unwrapped.settings.off_protocol``). ``seed`` seeds the first reset that has
+    off-protocol (``env.settings.off_protocol``). ``seed`` seeds the first reset that has
     no seed of its own.
 
     Example:
@@ -159,7 +134,7 @@ def make_env(
         (Box(0, 255, (9, 84, 84), uint8), Box(-1.0, 1.0, (6,), float32))
         >>> make_env("cheetah-run", obs="states").observation_space
         Box(-inf, inf, (17,), float32)
-        >>> make_env("cheetah-run", action_repeat=2).unwrapped.settings.off_protocol_reasons
+        >>> make_env("cheetah-run", action_repeat=2).settings.off_protocol_reasons
         ('action_repeat 2 != protocol 4',)
     """
     settings = resolve_env_settings(
@@ -187,9 +162,9 @@ def make_env(
     base.settings = settings
     # Same action for action_repeat env steps, rewards summed: one agent step.
     env: gym.Env = ActionRepeat(base, settings.action_repeat)
-    if settings.obs == "states":
-        return env
-    # Render once per agent step, after the last repeated env step: (3, H, W) uint8.
-    env = PixelObservation(env)
-    # Last frame_stack frames on the channel axis, oldest first: (3 * frame_stack, H, W).
-    return FrameStack(env, settings.frame_stack)
+    if settings.obs == "pixels":
+        # Render once per agent step, after the last repeated env step: (3, H, W) uint8.
+        env = PixelObservation(env)
+        # Last frame_stack frames on the channel axis, oldest first: (3 * frame_stack, H, W).
+        env = FrameStack(env, settings.frame_stack)
+    return ProtocolEnv(env, base, settings)

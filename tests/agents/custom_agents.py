@@ -102,3 +102,11 @@ class NaNAfterAgent(RandomStateAgent):
     def update(self, batch):
         self.updates += 1
         return {"loss/critic": float("nan") if self.updates > 20 else 1.0}
+
+
+class StrictConstructorAgent(RandomStateAgent):
+    """Takes exactly the contract's constructor arguments; the device must be a name."""
+
+    def __init__(self, observation_space, action_space, *, seed, device):
+        assert isinstance(device, str) and device, f"device must be a device name, got {device!r}"
+        super().__init__(observation_space, action_space, seed=seed, device=device)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pisac_bench.agents import make_agent
-from pisac_bench.agents.smoke import make_replay_for
+from pisac_bench.replay import replay_for_spaces
 from pisac_bench.wrappers import make_env
 
 BATCH = 64
@@ -20,7 +20,9 @@ CEB_UPDATES = 150
 @pytest.mark.slow
 def test_ceb_pretraining_raises_the_predictive_information_bound():
     env = make_env("cartpole-swingup", seed=0)
-    buffer = make_replay_for(env, capacity=1000, seed=0)
+    buffer = replay_for_spaces(
+        env.observation_space, env.action_space, 1000, frame_stack=env.settings.frame_stack, seed=0
+    )
     obs, _ = env.reset()
     buffer.add_reset(obs)
     env.action_space.seed(0)

@@ -7,15 +7,16 @@ from pathlib import Path
 import pytest
 
 from pisac_bench.agents import AgentError, resolve_agent_class
-from pisac_bench.agents.smoke import smoke_test_agent
 from pisac_bench.cli import main
+from pisac_bench.harness.check_agent import check_agent
+from tests.fakes import make_fake_env
 
 M = "tests.agents.custom_agents"
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_module_class_agent_is_driven_through_the_contract():
-    report = smoke_test_agent(
+    report = check_agent(
         f"{M}:RandomStateAgent", "cartpole-swingup", random_agent_steps=10, agent_steps=4
     )
     assert report.updates == 4 and report.last_metrics == {"train/updates": 4.0}
@@ -34,7 +35,19 @@ def test_module_class_agent_is_driven_through_the_contract():
 )
 def test_broken_agents_get_clear_errors(cls, message):
     with pytest.raises(AgentError, match=message):
-        smoke_test_agent(f"{M}:{cls}", random_agent_steps=10, agent_steps=2)
+        check_agent(f"{M}:{cls}", random_agent_steps=10, agent_steps=2, env_factory=make_fake_env)
+
+
+def test_check_agent_calls_the_constructor_as_train_does():
+    """Only the documented arguments: the spaces, seed, a device name (never None), the options."""
+    report = check_agent(f"{M}:StrictConstructorAgent", env_factory=make_fake_env)
+    assert report.device == "cpu" and report.updates == 5
+    report = check_agent(
+        f"{M}:RandomStateAgent", agent_config={"batch_size": 3}, env_factory=make_fake_env
+    )
+    assert report.updates == 5
+    with pytest.raises(ValueError, match="refused its options"):
+        check_agent(f"{M}:StrictConstructorAgent", agent_config={"batch_size": 3})
 
 
 @pytest.mark.parametrize(
@@ -89,9 +102,9 @@ def _base_env():
 
 
 @pytest.mark.parametrize("name", ["state-sac", "sac", "pisac"])
-def test_reference_agents_pass_the_smoke_test(name):
-    report = smoke_test_agent(
-        name, "cartpole-swingup", random_agent_steps=12, agent_steps=2, batch_size=8
+def test_reference_agents_pass_the_check(name):
+    report = check_agent(
+        name, "cartpole-swingup", random_agent_steps=12, agent_steps=2, agent_config={"batch_size": 8}
     )
     assert report.updates == 2
     assert "loss/critic" in report.last_metrics

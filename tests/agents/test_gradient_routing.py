@@ -163,9 +163,12 @@ def test_state_dict_round_trip(batch):
 @pytest.mark.parametrize(
     ("options", "atol"),
     [
-        ({"compile_encoder": True}, 1e-4),  # fused kernels: float32 rounding only
+        # Fused kernels: float32 rounding only. Compiling takes half a minute: slow marker.
+        pytest.param({"compile_encoder": True}, 1e-4, marks=pytest.mark.slow),
         ({"bf16": True, "channels_last": True}, 5e-2),  # the measured bf16 tolerance
-        ({"bf16": True, "channels_last": True, "compile_encoder": True}, 5e-2),
+        pytest.param(
+            {"bf16": True, "channels_last": True, "compile_encoder": True}, 5e-2, marks=pytest.mark.slow
+        ),
     ],
 )
 def test_speed_options_keep_the_first_update(batch, options, atol):

@@ -1,28 +1,45 @@
 """Parallel evaluation equals sequential evaluation."""
 
 import numpy as np
+import pytest
 
 from pisac_bench.agents import make_agent
-from pisac_bench.harness.evaluation import EvalWorkerPool, evaluate_sequential, worker_context
+from pisac_bench.harness.evaluation import (
+    EvalWorkerPool,
+    evaluate_sequential,
+    make_eval_env,
+    worker_context,
+)
 from pisac_bench.seeding import eval_episode_seed
 from pisac_bench.wrappers import make_env
+from tests.fakes import make_fake_env
 
 SPEC = ("cartpole-swingup", "pixels", {"action_repeat": 8})
 
 
-def test_parallel_equals_sequential_on_pixels():
-    env = make_env(SPEC[0], obs=SPEC[1], **SPEC[2])
+def _parallel_equals_sequential_on_pixels(env_factory, episodes):
+    env = make_eval_env(SPEC, env_factory)
     agent = make_agent("sac", env.observation_space, env.action_space, seed=0)
 
     def policy(obs):
         return agent.act(obs, explore=False)
 
-    seeds = [eval_episode_seed(0, 1, k) for k in range(3)]
+    seeds = [eval_episode_seed(0, 1, k) for k in range(episodes)]
     sequential = evaluate_sequential(env, policy, seeds)
-    with EvalWorkerPool(SPEC, workers=2) as pool:
+    with EvalWorkerPool(SPEC, workers=2, env_factory=env_factory) as pool:
         parallel = pool.evaluate(policy, seeds)
     assert parallel == sequential
-    assert len(set(sequential)) == 3, "different seeds, different episodes"
+    assert len(set(sequential)) == episodes, "different seeds, different episodes"
+
+
+def test_parallel_equals_sequential_on_fake_pixels():
+    """Five episodes on two workers: the pipelining hands the later seeds to whichever is free."""
+    _parallel_equals_sequential_on_pixels(make_fake_env, 5)
+
+
+@pytest.mark.slow
+def test_parallel_equals_sequential_on_pixels():
+    _parallel_equals_sequential_on_pixels(None, 3)
 
 
 def test_worker_context_is_not_fork():
@@ -30,8 +47,6 @@ def test_worker_context_is_not_fork():
 
 
 def test_worker_env_error_is_reported():
-    import pytest
-
     with pytest.raises(RuntimeError, match="evaluation environment error"):
         EvalWorkerPool(("cheetah-sprint", "states", {}), workers=1)
 

@@ -1,4 +1,9 @@
-"""Kill -9 at a random point, resume, and get the evaluations of an uninterrupted run."""
+"""Kill -9 at a random point, resume, and get the evaluations of an uninterrupted run.
+
+On the fake env of tests/fakes.py (the agents, replay, frames and checkpoints are real; pixel SAC
+at 32x32 to keep it quick), and, behind the slow marker, state SAC on the real cartpole-swingup
+(the dm_control task's random state restored).
+"""
 
 import dataclasses
 import json
@@ -16,6 +21,7 @@ import pytest
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.train import train
+from tests.fakes import make_fake_env
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -23,8 +29,9 @@ STATE = RunConfig(
     agent="state-sac",
     task="cartpole-swingup",
     seed=3,
-    budget_env_steps=6000,
+    budget_env_steps=4000,
     initial_collect_agent_steps=250,
+    updates_per_agent_step=1,
     eval_episodes=2,
     eval_workers=0,
     checkpoint_every_env_steps=1000,
@@ -35,7 +42,7 @@ PIXELS = RunConfig(
     task="cartpole-swingup",
     seed=4,
     budget_env_steps=2000,
-    env_overrides={"action_repeat": 8},
+    env_overrides={"action_repeat": 8, "image_size": 32},
     initial_collect_agent_steps=50,
     updates_per_agent_step=1,
     eval_episodes=1,
@@ -45,7 +52,7 @@ PIXELS = RunConfig(
 )
 
 
-def _kill_at_random_point(config, run_dir, duration_s, rng, tries=4):
+def _kill_at_random_point(config, run_dir, duration_s, rng, fake, tries=4):
     """SIGKILL a subprocess run at a random time; a shorter one if it finished first.
 
     The subprocess can run faster than the reference did when the machine's load changes, so a
@@ -56,7 +63,8 @@ def _kill_at_random_point(config, run_dir, duration_s, rng, tries=4):
     fraction = rng.uniform(0.1, 0.9)
     for _ in range(tries):
         proc = subprocess.Popen(
-            [sys.executable, str(Path(__file__).with_name("run_train.py")), payload, str(run_dir)],
+            [sys.executable, str(Path(__file__).with_name("run_train.py")), payload, str(run_dir)]
+            + (["fake"] if fake else []),
             env=env,
         )
         deadline = time.time() + 120
@@ -74,22 +82,31 @@ def _kill_at_random_point(config, run_dir, duration_s, rng, tries=4):
     return delay, proc.returncode
 
 
-@pytest.mark.parametrize("config", [STATE, PIXELS], ids=["state-sac", "sac-pixels"])
-def test_sigkill_then_resume_equals_uninterrupted(tmp_path, config):
+@pytest.mark.parametrize(
+    ("config", "fake"),
+    [
+        (STATE, True),
+        pytest.param(STATE, False, marks=pytest.mark.slow),
+        (PIXELS, True),
+    ],
+    ids=["state-sac-fake-env", "state-sac", "sac-pixels-fake-env"],
+)
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path, config, fake):
+    factory = make_fake_env if fake else None
     start = time.time()
-    reference = train(config, tmp_path / "reference")
+    reference = train(config, tmp_path / "reference", env_factory=factory)
     duration = time.time() - start
     assert reference["status"] == "finished"
     expected = RunRecord(tmp_path / "reference")
 
     rng = np.random.default_rng(int(time.time()))
     run_dir = tmp_path / "killed"
-    delay, returncode = _kill_at_random_point(config, run_dir, duration, rng)
+    delay, returncode = _kill_at_random_point(config, run_dir, duration, rng, fake)
     killed = RunRecord(run_dir)
     assert returncode == -signal.SIGKILL, "the run should have been killed mid-way; make it longer"
     assert killed.status() == "running"
     print(f"killed after {delay:.1f} s at {killed.summary().get('env_steps')} env steps (checkpointed)")
-    resumed = train(config, run_dir)
+    resumed = train(config, run_dir, env_factory=factory)
     assert resumed["status"] == "finished"
     got, want = killed.evals(), expected.evals()
     assert [e["env_steps"] for e in got] == [e["env_steps"] for e in want]

@@ -1,12 +1,20 @@
-"""Sweeps: the local pool runs a grid; re-running skips finished runs; the Ray backend."""
+"""Sweeps: the local pool runs a grid; re-running skips finished runs; the Ray backend.
 
+The runs use the fake env of tests/fakes.py, but for the kill test (the CLI, real envs).
+"""
+
+import functools
 from pathlib import Path
 
 import pytest
 
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.sweep import default_run_dir, plan_sweep, run_sweep
+from pisac_bench.harness.sweep import default_run_dir, plan_sweep
+from pisac_bench.harness.sweep import run_sweep as run_sweep_on
+from tests.fakes import make_fake_env
+
+run_sweep = functools.partial(run_sweep_on, env_factory=make_fake_env)
 
 AGENT = "tests.agents.custom_agents:CountingPretrainAgent"
 TEMPLATE = RunConfig(
@@ -83,6 +91,7 @@ def test_sweep_runs_write_progress_lines(tmp_path, capsys):
         run_sweep(plan, progress="bar")
 
 
+@pytest.mark.slow
 def test_ray_backend_runs_the_same_grid(tmp_path):
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'pisac-bench[ray]')")
     root = str(Path(__file__).resolve().parents[2])  # so Ray's workers import the test agents

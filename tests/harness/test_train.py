@@ -1,5 +1,6 @@
-"""The train loop: counts, schedule, record files, failure paths."""
+"""The train loop: counts, schedule, record files, failure paths (on the fake env of tests/fakes.py)."""
 
+import functools
 import json
 
 import numpy as np
@@ -8,9 +9,12 @@ import pytest
 from pisac_bench.harness.checkpoint import CheckpointError
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord, RunRecordError
-from pisac_bench.harness.train import TrainingFailed, train
+from pisac_bench.harness.train import TrainingFailed
+from pisac_bench.harness.train import train as train_on
+from tests.fakes import make_fake_env
 
 M = "tests.agents.custom_agents"
+train = functools.partial(train_on, env_factory=make_fake_env)
 
 
 def _config(agent=f"{M}:CountingPretrainAgent", **kw):
@@ -30,16 +34,16 @@ def _config(agent=f"{M}:CountingPretrainAgent", **kw):
 @pytest.fixture
 def seen(monkeypatch):
     """Holds the run's agent (key "agent") once the run closes."""
-    from pisac_bench.harness import train as train_module
+    from pisac_bench.harness.run_setup import Run
 
     holder = {}
-    original_close = train_module._Run.close
+    original_close = Run.close
 
     def spy_close(self):
-        holder["agent"] = self.agent
+        holder["agent"] = self.built.agent
         original_close(self)
 
-    monkeypatch.setattr(train_module._Run, "close", spy_close)
+    monkeypatch.setattr(Run, "close", spy_close)
     return holder
 
 
@@ -109,6 +113,7 @@ def test_broken_agent_fails_the_run_with_its_reason(tmp_path, agent, message):
     record = RunRecord(run_dir)
     summary = record.summary()
     assert summary["status"] == "failed" and "agent error" in summary["reason"]
+    assert "Traceback (most recent call last)" in (run_dir / "traceback.txt").read_text()
     if agent in ("RaisingAgent", "NaNAfterAgent"):  # the others fail in the first evaluation
         assert record.evals()[0]["env_steps"] == 0, "what was written before the failure is kept"
     assert record.config()["identity"]["agent"] == f"{M}:{agent}"
@@ -142,10 +147,13 @@ def test_damaged_checkpoint_is_a_clear_error(tmp_path, damage):
     else:
         target.unlink()
     expected = {"flip": "corrupt", "truncate": "truncated", "delete": "missing"}[damage]
-    with pytest.raises(CheckpointError, match=expected):
+    files = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    with pytest.raises(CheckpointError, match=expected) as error:
         train(config, run_dir)  # extending the finished run needs its checkpoint
-    record = RunRecord(run_dir)
-    assert record.status() == "failed" and expected in record.summary()["reason"]
+    assert "to restart the run from scratch" in str(error.value)
+    # The record is left as it was: the finished run stays finished, its files byte for byte.
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files
+    assert RunRecord(run_dir).status() == "finished"
     assert (run_dir / "evals.json").read_text() == evals_before
 
 

@@ -1,8 +1,10 @@
-"""Build from real run records -> validate -> render (Markdown, HTML in Chromium) -> compare.
+"""Build from run records -> validate -> render (Markdown, HTML in Chromium) -> compare.
 
-The runs are on-protocol (100k env steps of cartpole-swingup, 101 evaluations of 10 episodes) with a
-random agent from states, so that they reach the 100k milestone: about 2 minutes for two seeds run
-in parallel. Refusals use short off-protocol runs.
+The records are written by ``train`` on the protocol (100k env steps of cartpole-swingup, 101
+evaluations of 10 episodes) with a random agent on the fake env of tests/fakes.py, so that they reach
+the 100k milestone in seconds; the leaderboard reads only the records. Refusals use short
+off-protocol runs. ``test_committed_records_rebuild_the_measured_leaderboard`` builds from the
+committed records of real runs.
 """
 
 import dataclasses
@@ -17,10 +19,11 @@ import pytest
 from pisac_bench.cli import main
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.sweep import plan_sweep, run_sweep
+from pisac_bench.harness.sweep import plan_sweep
 from pisac_bench.harness.train import train
 from pisac_bench.leaderboards.build import BuildRefused, measured_entries
 from pisac_bench.leaderboards.validate import load_leaderboard
+from tests.fakes import make_fake_env
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = ROOT / "leaderboards" / "reference.json"
@@ -34,9 +37,8 @@ def runs(tmp_path_factory):
     template = RunConfig(
         agent=AGENT, task="cartpole-swingup", seed=0, budget_env_steps=100_000, torch_threads=1
     )
-    plan = plan_sweep([AGENT], ["cartpole-swingup"], [0, 1], template, root)
-    results = run_sweep(plan, backend="local", workers=2)
-    assert [r.outcome for r in results] == ["finished", "finished"]
+    for config, run_dir in plan_sweep([AGENT], ["cartpole-swingup"], [0, 1], template, root):
+        assert train(config, run_dir, progress=False, env_factory=make_fake_env)["status"] == "finished"
     return root
 
 
@@ -120,7 +122,7 @@ def _short(tmp_path, name, **kw):
     config = RunConfig(
         agent=AGENT, task="cartpole-swingup", seed=0, budget_env_steps=2000, eval_episodes=2, **kw
     )
-    return train(config, tmp_path / name, progress=False)
+    return train(config, tmp_path / name, progress=False, env_factory=make_fake_env)
 
 
 def test_unfinished_failed_and_off_protocol_runs_are_refused(tmp_path, runs):
@@ -239,3 +241,13 @@ def test_runs_with_different_agent_options_need_separate_names(tmp_path):
         record.write_summary({"status": "finished", "milestones": {"100000": 1.0}})
     with pytest.raises(ValueError, match="different agent options"):
         measured_entries([tmp_path])
+
+
+def test_committed_records_rebuild_the_measured_leaderboard(tmp_path):
+    """scripts/build_measured.sh's build, from the committed state-SAC records: byte for byte."""
+    board = tmp_path / "measured.json"
+    shutil.copy(ROOT / "leaderboards" / "measured.json", board)
+    results = ROOT / "results" / "state-sac"
+    args = ["leaderboard", "build", str(results), "-o", str(board), "--skip-refused", "--replace"]
+    assert main(args) == 0
+    assert board.read_bytes() == (ROOT / "leaderboards" / "measured.json").read_bytes()

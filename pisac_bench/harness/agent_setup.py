@@ -1,0 +1,93 @@
+"""The one seam between the harness and an agent: build it, and read what the contract says of it.
+
+``train`` and ``check-agent`` both build agents here, so an agent that passes ``check-agent`` is
+called exactly as a run calls it: ``AgentClass(observation_space, action_space, *, seed=...,
+device=..., **agent_config)`` with ``device`` a device name torch accepts (``"cpu"``, ``"cuda"``,
+``"cuda:1"``), never None. The contract's class attributes are read once, with the contract's
+own defaults (:class:`~pisac_bench.agents.contract.Agent`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from pisac_bench.agents.contract import Agent
+from pisac_bench.agents.device import resolve_device
+from pisac_bench.agents.registry import make_agent, resolve_agent_class
+from pisac_bench.errors import AgentError
+
+__all__ = ["BuiltAgent", "agent_obs_kind", "build_agent"]
+
+
+def agent_obs_kind(agent_class: type) -> str:
+    """The observations an agent class takes: ``"pixels"`` or ``"states"`` (contract default)."""
+    return str(getattr(agent_class, "obs_kind", Agent.obs_kind))
+
+
+def _positive_int_attribute(agent: Any, name: str, default: int, minimum: int) -> int:
+    value = getattr(agent, name, default)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise AgentError(
+            f"{type(agent).__module__}:{type(agent).__qualname__}.{name} must be an int >= {minimum}, "
+            f"got {value!r} (see docs/agents.md)"
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class BuiltAgent:
+    """An agent and what the harness reads from it, once."""
+
+    agent: Agent
+    agent_class: str
+    """``module:QualifiedName`` of its class."""
+    device: str
+    """The device it was built for, as passed to its constructor."""
+    obs_kind: str
+    window_agent_steps: int
+    batch_size: int
+
+
+def build_agent(
+    name: str,
+    observation_space: Any,
+    action_space: Any,
+    *,
+    seed: int,
+    device: str | None,
+    agent_config: dict[str, Any],
+) -> BuiltAgent:
+    """Build agent ``name`` (a registered name or ``module:Class``) for an env's spaces.
+
+    ``device`` None or ``"auto"`` is CUDA when present, else the CPU.
+
+    Raises:
+        ValueError: an unknown agent, an unusable device, or options its constructor refuses
+            (its ``TypeError`` or ``ValueError``).
+        TypeError: the class is not an agent.
+        AgentError: the constructor raised anything else, or the built agent's ``batch_size`` or
+            ``window_agent_steps`` is not a usable int.
+    """
+    cls = resolve_agent_class(name)
+    resolved = str(resolve_device(device))
+    try:
+        agent = make_agent(
+            name, observation_space, action_space, seed=seed, device=resolved, **agent_config
+        )
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"agent {name!r} refused its options {agent_config}: {error}") from error
+    except Exception as error:
+        raise AgentError(
+            f"constructing agent {name!r} raised {type(error).__name__}: {error}"
+        ) from error
+    return BuiltAgent(
+        agent=agent,
+        agent_class=f"{cls.__module__}:{cls.__qualname__}",
+        device=resolved,
+        obs_kind=agent_obs_kind(cls),
+        window_agent_steps=_positive_int_attribute(
+            agent, "window_agent_steps", Agent.window_agent_steps, 2
+        ),
+        batch_size=_positive_int_attribute(agent, "batch_size", Agent.batch_size, 1),
+    )

@@ -1,0 +1,103 @@
+"""``check-agent``: a short drive of any agent through the contract, before a long run.
+
+It builds the env the agent asks for (``obs_kind``) and the agent through the same seam as ``train``
+(:func:`~pisac_bench.harness.agent_setup.build_agent`: the same constructor arguments, the agent's
+own ``batch_size`` and ``window_agent_steps``), collects random steps into a replay buffer, then
+alternates ``act`` and ``update`` for a few agent steps with every action and metric checked,
+takes one deterministic action, and round-trips ``state_dict``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, cast
+
+from pisac_bench.agents.checks import AgentError, checked_act, checked_update
+from pisac_bench.agents.registry import resolve_agent_class
+from pisac_bench.harness.agent_setup import agent_obs_kind, build_agent
+from pisac_bench.harness.run_setup import EnvFactory
+from pisac_bench.replay import replay_for_spaces
+
+__all__ = ["CheckReport", "check_agent"]
+
+
+@dataclass
+class CheckReport:
+    """What a check did."""
+
+    agent: str
+    task: str
+    device: str
+    agent_steps: int
+    updates: int
+    last_metrics: dict[str, float]
+
+
+def check_agent(
+    name: str,
+    task: str = "cartpole-swingup",
+    *,
+    random_agent_steps: int = 20,
+    agent_steps: int = 5,
+    seed: int = 0,
+    device: str | None = None,
+    agent_config: dict[str, Any] | None = None,
+    env_factory: EnvFactory | None = None,
+) -> CheckReport:
+    """Drive agent ``name`` for a few agent steps on ``task``.
+
+    ``agent_config`` holds the agent's options, as ``train --agent-config`` passes them.
+
+    Raises:
+        AgentError: the agent broke the contract (what it did is in the message).
+        ValueError: an unknown agent or task, options the agent refuses, an unusable device.
+    """
+    if env_factory is None:
+        from pisac_bench.wrappers import make_env
+
+        env_factory = cast(EnvFactory, make_env)
+    obs_kind = agent_obs_kind(resolve_agent_class(name))
+    env = env_factory(task, obs=obs_kind, seed=seed)
+    try:
+        built = build_agent(
+            name,
+            env.observation_space,
+            env.action_space,
+            seed=seed,
+            device=device,
+            agent_config=dict(agent_config or {}),
+        )
+        agent, action_space = built.agent, env.action_space
+        stack = env.settings.frame_stack if obs_kind == "pixels" else None
+        capacity = random_agent_steps + agent_steps + 10
+        buffer = replay_for_spaces(
+            env.observation_space, action_space, capacity, frame_stack=stack, seed=seed
+        )
+        obs, _ = env.reset()
+        buffer.add_reset(obs)
+        action_space.seed(seed)
+        metrics: dict[str, float] = {}
+        updates = 0
+        for step in range(random_agent_steps + agent_steps):
+            if step < random_agent_steps:
+                action = action_space.sample()
+            else:
+                action = checked_act(agent, obs, explore=True, action_space=action_space)
+                batch = buffer.sample(built.batch_size, built.window_agent_steps, device=built.device)
+                metrics = dict(checked_update(agent, batch))
+                updates += 1
+            obs, reward, terminated, truncated, _ = env.step(action)
+            buffer.add_step(action, float(reward), terminated, obs)
+            if terminated or truncated:
+                obs, _ = env.reset()
+                buffer.add_reset(obs)
+        checked_act(agent, obs, explore=False, action_space=action_space)
+        try:
+            agent.load_state_dict(agent.state_dict())
+        except Exception as error:
+            raise AgentError(
+                f"state_dict round trip of {name!r} failed: {type(error).__name__}: {error}"
+            ) from error
+    finally:
+        env.close()
+    return CheckReport(name, task, built.device, random_agent_steps + agent_steps, updates, metrics)

@@ -1,0 +1,126 @@
+"""The evaluations of one run, at each point of its schedule.
+
+``eval_episodes`` deterministic episodes, each reset with its own seed (:mod:`pisac_bench.seeding`),
+in worker processes or in this one, and an MP4 of the first episode at the points asked for.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pisac_bench import seeding
+from pisac_bench.agents.checks import checked_act
+from pisac_bench.harness.checkpoint import LoopState
+from pisac_bench.harness.evaluation import (
+    EnvSpec,
+    EvalWorkerPool,
+    evaluate_sequential,
+    make_eval_env,
+)
+from pisac_bench.harness.schedule import EvalSchedule
+from pisac_bench.harness.video import record_episode_video, video_path
+
+__all__ = ["RunEvaluator", "check_video_points"]
+
+
+def check_video_points(points: Any, schedule: EvalSchedule) -> frozenset[int]:
+    """The env steps of the videos, each one an evaluation point of the schedule.
+
+    Raises:
+        ValueError: a point is not an evaluation point, or OpenCV is missing.
+    """
+    points = tuple(int(p) for p in points)
+    wrong = [p for p in points if not schedule.is_eval_point(p)]
+    if wrong:
+        raise ValueError(
+            f"video_env_steps {wrong} are not evaluation points of this run "
+            f"(every {schedule.eval_every_env_steps} env steps up to {schedule.budget_env_steps})"
+        )
+    if points:
+        try:
+            import cv2  # noqa: F401
+        except ImportError as error:
+            raise ValueError(
+                "video_env_steps needs OpenCV: pip install opencv-python-headless (or the [video] extra)"
+            ) from error
+    return frozenset(points)
+
+
+class RunEvaluator:
+    """Evaluates a run's agent at its schedule's points.
+
+    ``env_spec`` and ``env_factory`` build the evaluation envs (in ``workers`` processes, or one
+    here when ``workers`` is 0); ``run_seed`` derives the episodes' seeds; videos go under
+    ``run_dir``.
+    """
+
+    def __init__(
+        self,
+        env_spec: EnvSpec,
+        env_factory: Callable[..., Any] | None,
+        *,
+        workers: int,
+        episodes: int,
+        run_seed: int,
+        schedule: EvalSchedule,
+        video_env_steps: frozenset[int],
+        run_dir: Path,
+    ) -> None:
+        self.env_spec, self.env_factory = env_spec, env_factory
+        self.workers, self.episodes, self.run_seed = workers, episodes, run_seed
+        self.schedule, self.video_env_steps, self.run_dir = schedule, video_env_steps, run_dir
+        self._pool: EvalWorkerPool | None = None
+        self._env: Any = None
+
+    def _local_env(self) -> Any:
+        if self._env is None:
+            self._env = make_eval_env(self.env_spec, self.env_factory)
+        return self._env
+
+    def evaluate(self, agent: Any, action_space: Any, loop: LoopState) -> dict[str, Any]:
+        """One evaluation at ``loop``'s counters; returns its evals.json entry.
+
+        Raises:
+            AgentError: the agent's ``act`` broke the contract.
+        """
+        seeds = [
+            seeding.eval_episode_seed(self.run_seed, loop.evals_done, k) for k in range(self.episodes)
+        ]
+
+        def policy(obs: np.ndarray) -> np.ndarray:
+            return checked_act(agent, obs, explore=False, action_space=action_space)
+
+        if self.workers > 0:
+            if self._pool is None:
+                self._pool = EvalWorkerPool(self.env_spec, self.workers, self.env_factory)
+            returns = self._pool.evaluate(policy, seeds)
+        else:
+            returns = evaluate_sequential(self._local_env(), policy, seeds)
+        env_steps = loop.env_steps
+        entry: dict[str, Any] = {
+            "env_steps": env_steps,
+            "agent_steps": loop.agent_steps,
+            "updates": loop.updates,
+            "returns": returns,
+            "mean_return": float(np.mean(returns)),
+            "milestone": env_steps in self.schedule.milestones_env_steps(),
+        }
+        if env_steps in self.video_env_steps:
+            path = video_path(self.run_dir, env_steps)
+            video_return, _ = record_episode_video(self._local_env(), policy, seeds[0], path)
+            entry["video"] = str(path.relative_to(self.run_dir))
+            entry["video_return"] = video_return
+        return entry
+
+    def close(self) -> None:
+        """Stop the workers and close the local env."""
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+        if self._env is not None:
+            self._env.close()
+            self._env = None

@@ -1,0 +1,246 @@
+"""The wiring of one run: its env, agent, replay buffer, schedule and evaluator, and its record dicts.
+
+:func:`build_run` validates everything a run needs (task, agent, options, device, schedule, videos)
+and writes nothing, so a bad input is refused before a run directory is touched.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Protocol, cast
+
+import numpy as np
+
+from pisac_bench import seeding
+from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_agent
+from pisac_bench.harness.checkpoint import LoopState
+from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
+from pisac_bench.harness.run_evals import RunEvaluator, check_video_points
+from pisac_bench.harness.schedule import EvalSchedule
+from pisac_bench.replay import ReplayBuffer, replay_for_spaces
+from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
+from pisac_bench.wrappers.settings import EnvSettings
+
+__all__ = [
+    "EnvFactory",
+    "HarnessEnv",
+    "Run",
+    "build_run",
+    "config_record",
+    "package_versions",
+    "run_summary",
+]
+
+
+class HarnessEnv(Protocol):
+    """What the harness uses of a training env (:class:`~pisac_bench.wrappers.ProtocolEnv`).
+
+    ``reset(seed=None)`` and ``step(action)`` as Gymnasium's, with ``info["env_steps"]`` the env
+    steps a step took.
+    """
+
+    @property
+    def observation_space(self) -> Any:
+        """The observation space."""
+
+    @property
+    def action_space(self) -> Any:
+        """The action space."""
+
+    @property
+    def settings(self) -> EnvSettings:
+        """The resolved settings."""
+
+    def reset(self, *args: Any, **kwargs: Any) -> Any:
+        """Start an episode: ``(obs, info)``."""
+
+    def step(self, *args: Any, **kwargs: Any) -> Any:
+        """One agent step: ``(obs, reward, terminated, truncated, info)``."""
+
+    def task_random_state(self) -> list[Any]:
+        """The task's random state as plain values (for checkpoints)."""
+
+    def set_task_random_state(self, state: list[Any]) -> None:
+        """Restore :meth:`task_random_state`."""
+
+    def close(self) -> None:
+        """Release the env."""
+
+
+#: Builds an env as :func:`pisac_bench.wrappers.make_env` does: ``(task, *, obs, seed, **overrides)``.
+EnvFactory = Callable[..., HarnessEnv]
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that produce the numbers."""
+    out = {"python": platform.python_version()}
+    for name in ("pisac-bench", "torch", "numpy", "gymnasium", "dm-control", "mujoco"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+@dataclass
+class Run:
+    """One run's objects; :func:`build_run` makes them, the train loop drives them."""
+
+    config: RunConfig
+    resolved: ResolvedRun
+    env: HarnessEnv
+    built: BuiltAgent
+    buffer: ReplayBuffer
+    schedule: EvalSchedule
+    evaluator: RunEvaluator
+    action_rng: np.random.Generator
+    loop: LoopState
+    evals: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        """``agent task seed N``, for progress output."""
+        return f"{self.config.agent} {self.config.task} seed {self.config.seed}"
+
+    def random_action(self) -> np.ndarray:
+        """A uniform random action of the collection (from the run's own stream)."""
+        space = self.env.action_space
+        return np.asarray(self.action_rng.uniform(space.low, space.high), dtype=np.float32)
+
+    def close(self) -> None:
+        """Close the evaluator and the env."""
+        self.evaluator.close()
+        self.env.close()
+
+
+def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None = None) -> Run:
+    """Build and validate a run's objects; writes no file.
+
+    ``env_factory`` builds the training and evaluation envs (default ``make_env``; tests pass fakes).
+
+    Raises:
+        ValueError: an unknown task or agent, bad settings or agent options, an unusable device.
+        TypeError: the named class is not an agent.
+        AgentError: the agent's constructor failed.
+    """
+    from pisac_bench.agents.registry import resolve_agent_class
+
+    if env_factory is None:
+        from pisac_bench.wrappers import make_env
+
+        env_factory = cast(EnvFactory, make_env)
+    obs_kind = agent_obs_kind(resolve_agent_class(config.agent))
+    train_seed = seeding.train_env_seed(config.seed)
+    env = env_factory(config.task, obs=obs_kind, seed=train_seed, **config.env_overrides)
+    try:
+        built = build_agent(
+            config.agent,
+            env.observation_space,
+            env.action_space,
+            seed=seeding.agent_seed(config.seed),
+            device=config.device,
+            agent_config=config.agent_config,
+        )
+        settings = env.settings
+        asked = int(built.agent.pretrain_updates(TASKS.get(config.task)))
+        resolved = resolve_run(
+            config, obs_kind, settings.off_protocol_reasons, settings.action_repeat, asked
+        )
+        schedule = EvalSchedule(
+            resolved.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
+        )
+        evaluator = RunEvaluator(
+            (config.task, obs_kind, dict(config.env_overrides)),
+            env_factory,
+            workers=resolved.eval_workers,
+            episodes=config.eval_episodes,
+            run_seed=config.seed,
+            schedule=schedule,
+            video_env_steps=check_video_points(config.video_env_steps, schedule),
+            run_dir=Path(run_dir),
+        )
+    except BaseException:
+        env.close()
+        raise
+    buffer = replay_for_spaces(
+        env.observation_space,
+        env.action_space,
+        config.replay_capacity,
+        frame_stack=settings.frame_stack if obs_kind == "pixels" else None,
+        seed=seeding.agent_seed(config.seed) + 1,
+    )
+    return Run(
+        config=config,
+        resolved=resolved,
+        env=env,
+        built=built,
+        buffer=buffer,
+        schedule=schedule,
+        evaluator=evaluator,
+        action_rng=np.random.default_rng(train_seed + 1),
+        loop=LoopState(next_checkpoint_env_steps=config.checkpoint_every_env_steps),
+    )
+
+
+def _torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
+def config_record(run: Run) -> dict[str, Any]:
+    """``config.json`` of a run: identity, config, resolved protocol values, versions, device."""
+    resolved, config, built = run.resolved, run.config, run.built
+    return {
+        "identity": config.identity(),
+        "config": dataclasses.asdict(config),
+        "resolved": {
+            "obs_kind": resolved.obs_kind,
+            "action_repeat": resolved.action_repeat,
+            "initial_collect_agent_steps": resolved.initial_collect_agent_steps,
+            "updates_per_agent_step": resolved.updates_per_agent_step,
+            "eval_every_env_steps": resolved.eval_every_env_steps,
+            "eval_episodes": config.eval_episodes,
+            "eval_workers": resolved.eval_workers,
+            "pretrain_updates": resolved.pretrain_updates,
+            "batch_size": built.batch_size,
+            "window_agent_steps": built.window_agent_steps,
+            "milestones_env_steps": list(run.schedule.milestones_env_steps()),
+        },
+        "agent_class": built.agent_class,
+        "protocol": {"version": PROTOCOL_VERSION, "hash": protocol_hash()},
+        "off_protocol_reasons": list(resolved.off_protocol_reasons),
+        "versions": package_versions(),
+        "device": built.device,
+        "dtype": "bf16" if config.agent_config.get("bf16") else "fp32",
+        "torch_threads": _torch_threads(),
+        "machine": {"platform": platform.platform(), "processor": platform.processor()},
+    }
+
+
+def run_summary(
+    run: Run, status: str, timing: dict[str, Any], reason: str | None = None
+) -> dict[str, Any]:
+    """``summary.json`` of a run now; ``timing`` is :meth:`RunClock.summary_fields`."""
+    evals, loop, config = run.evals, run.loop, run.config
+    return {
+        "status": status,
+        "reason": reason,
+        "agent": config.agent,
+        "task": config.task,
+        "seed": config.seed,
+        "budget_env_steps": config.budget_env_steps,
+        "env_steps": loop.env_steps,
+        "agent_steps": loop.agent_steps,
+        "updates": loop.updates,
+        "evals": len(evals),
+        "last_eval_mean_return": evals[-1]["mean_return"] if evals else None,
+        "milestones": {str(e["env_steps"]): e["mean_return"] for e in evals if e["milestone"]},
+        "off_protocol": bool(run.resolved.off_protocol_reasons),
+        **timing,
+    }
