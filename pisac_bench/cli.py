@@ -8,30 +8,29 @@ Subcommands:
     train        train and evaluate one run (resumes a killed run from its checkpoint)
     sweep        agents x tasks x seeds, locally (a process pool) or on a Ray cluster
     report       milestone scores and learning curves of run records
+    verify       re-run a record from scratch and compare its evaluations bit for bit
 
-Exit status: 0 done, 1 a run failed (reason in its summary.json), 2 bad input, 3 agent error.
+Exit status: 0 done, 1 a run failed (reason in its summary.json; verify: the rerun differs),
+2 bad input, 3 agent error.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from pisac_bench.errors import AgentError
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
-
-if TYPE_CHECKING:
-    from pisac_bench.harness.config import RunConfig
 
 __all__ = ["main"]
 
 
 def _fmt_score(score: tuple[float, float] | None) -> str:
-    return "-" if score is None else f"{score[0]:g}±{score[1]:g}"
+    from pisac_bench.stats import format_mean_std
+
+    return "-" if score is None else format_mean_std(*score)
 
 
 def format_task_table() -> str:
@@ -91,6 +90,7 @@ def _cmd_agents(args: argparse.Namespace) -> int:
 
 def _cmd_check_agent(args: argparse.Namespace) -> int:
     from pisac_bench.harness.check_agent import check_agent
+    from pisac_bench.harness.run_options import key_values
 
     report = check_agent(
         args.agent,
@@ -99,7 +99,7 @@ def _cmd_check_agent(args: argparse.Namespace) -> int:
         agent_steps=args.agent_steps,
         seed=args.seed,
         device=args.device,
-        agent_config=_key_values(args.agent_config, "--agent-config"),
+        agent_config=key_values(args.agent_config, "--agent-config"),
     )
     print(
         f"agent {report.agent} passed on {report.task} ({report.device}): {report.agent_steps} "
@@ -110,56 +110,12 @@ def _cmd_check_agent(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_value(text: str) -> object:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def _key_values(pairs: Sequence[str], what: str) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"{what} entries are key=value (e.g. bf16=true), got {pair!r}")
-        out[key.replace("-", "_")] = _parse_value(value)
-    return out
-
-
-def _run_config(args: argparse.Namespace, agent: str, task: str, seed: int) -> RunConfig:
-    from pisac_bench.harness.config import RunConfig, parse_env_steps
-
-    overrides = {}
-    if args.action_repeat is not None:
-        overrides["action_repeat"] = args.action_repeat
-    return RunConfig(
-        agent=agent,
-        task=task,
-        seed=seed,
-        budget_env_steps=parse_env_steps(args.env_steps),
-        device=args.device,
-        agent_config=_key_values(args.agent_config, "--agent-config"),
-        env_overrides=overrides,
-        initial_collect_agent_steps=args.initial_collect_agent_steps,
-        updates_per_agent_step=args.updates_per_agent_step,
-        eval_every_env_steps=args.eval_every_env_steps,
-        pretrain_updates=args.pretrain_updates,
-        eval_episodes=args.eval_episodes,
-        eval_workers=args.eval_workers,
-        checkpoint_every_env_steps=args.checkpoint_every_env_steps,
-        tensorboard=args.tensorboard,
-        max_wall_s=args.max_wall_s,
-        video_env_steps=tuple(parse_env_steps(v) for v in args.video_env_steps),
-        torch_threads=args.torch_threads,
-    )
-
-
 def _cmd_train(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.run_options import run_config_from_args
     from pisac_bench.harness.sweep import default_run_dir
     from pisac_bench.harness.train import TrainingFailed, train
 
-    config = _run_config(args, args.agent, args.task, args.seed)
+    config = run_config_from_args(args, args.agent, args.task, args.seed)
     run_dir = args.run_dir or default_run_dir(args.root, args.agent, args.task, args.seed)
     try:
         summary = train(config, run_dir, progress="bar" if args.progress == "on" else args.progress)
@@ -179,9 +135,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.run_options import run_config_from_args
     from pisac_bench.harness.sweep import plan_sweep, run_sweep
 
-    template = _run_config(args, args.agents[0], args.tasks[0], args.seeds[0])
+    template = run_config_from_args(args, args.agents[0], args.tasks[0], args.seeds[0])
     plan = plan_sweep(args.agents, args.tasks, args.seeds, template, args.root)
     print(f"sweep of {len(plan)} runs under {args.root} ({args.backend} backend)")
 
@@ -241,6 +198,16 @@ def _write_report(run_paths: Sequence[str | Path], out: Path | None, random_epis
             print(f"learning curve: {path}")
 
 
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.config import parse_env_steps
+    from pisac_bench.harness.verify import format_verification, verify_run
+
+    env_steps = parse_env_steps(args.env_steps) if args.env_steps is not None else None
+    result = verify_run(args.run_dir, env_steps)
+    print(format_verification(result))
+    return 0 if result.identical else 1
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     if args.random_episodes < 0:
         raise ValueError(f"--random-episodes must be 0 (off) or more, got {args.random_episodes}")
@@ -249,61 +216,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--env-steps", default="100k", help="budget in env steps (100k, 500k, or a number)")
+    from pisac_bench.harness.run_options import add_run_options
+
     p.add_argument("--root", default="runs", help="directory of run records (default: runs)")
-    p.add_argument("--device", default=None, help="cpu, cuda, cuda:N (default: CUDA when present)")
-    p.add_argument(
-        "--agent-config",
-        nargs="*",
-        default=[],
-        metavar="KEY=VALUE",
-        help="agent options, e.g. bf16=true batch_size=128",
-    )
-    p.add_argument("--action-repeat", type=int, default=None, help="override (off-protocol)")
-    p.add_argument(
-        "--initial-collect-agent-steps", type=int, default=None, help="override (off-protocol)"
-    )
-    p.add_argument("--updates-per-agent-step", type=int, default=None, help="override (off-protocol)")
-    p.add_argument("--eval-every-env-steps", type=int, default=None, help="override (off-protocol)")
-    p.add_argument(
-        "--pretrain-updates",
-        type=int,
-        default=None,
-        help="override the agent's pre-training gradient steps (off-protocol if different)",
-    )
-    p.add_argument(
-        "--eval-episodes", type=int, default=10, help="episodes per evaluation (protocol: 10)"
-    )
-    p.add_argument(
-        "--eval-workers",
-        type=int,
-        default=None,
-        help="evaluation processes (default: cores for pixels, 0 for states)",
-    )
-    p.add_argument("--checkpoint-every-env-steps", type=int, default=10_000)
-    p.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
-    p.add_argument(
-        "--max-wall-s",
-        type=float,
-        default=None,
-        help=(
-            "stop (checkpointed, resumable) at the last episode end before this many seconds, "
-            "judged by the recent episodes' wall time"
-        ),
-    )
-    p.add_argument(
-        "--video-env-steps",
-        nargs="*",
-        default=[],
-        metavar="ENV_STEPS",
-        help="evaluation points to record one episode of as MP4 (needs opencv), e.g. 100k",
-    )
-    p.add_argument(
-        "--torch-threads",
-        type=int,
-        default=None,
-        help="torch threads per run (default: torch's; give concurrent runs cores / runs)",
-    )
+    add_run_options(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -385,6 +301,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes of the uniform random policy per task, for the baseline (0: none)",
     )
     p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser("verify", help="re-run a record from scratch and compare it bit for bit")
+    p.add_argument("run_dir", help="a run directory (with config.json, evals.json)")
+    p.add_argument(
+        "--env-steps",
+        default=None,
+        help="how far to re-run (default: the record's checkpoint interval, e.g. 10k)",
+    )
+    p.set_defaults(func=_cmd_verify)
 
     from pisac_bench.leaderboards.cli import add_leaderboard_parser
 

@@ -23,6 +23,7 @@ __all__ = [
     "TaskSpec",
     "default_camera_id",
     "get_task",
+    "max_episode_return",
     "protocol_hash",
 ]
 
@@ -46,6 +47,22 @@ WRAPPER_SETTINGS: dict[str, int | str | bool] = {
 
 #: The env steps at which scores are reported.
 MILESTONES_ENV_STEPS: tuple[int, ...] = (100_000, 500_000)
+
+#: dm_control suite rewards lie in [0, 1] per control step (``dm_control.utils.rewards.tolerance``).
+MAX_REWARD_PER_ENV_STEP = 1.0
+
+
+def max_episode_return(task: str) -> float:
+    """The largest return an episode of a suite task can have: its env steps x the largest reward.
+
+    Every score of a leaderboard lies in ``[0, max_episode_return(task)]``.
+
+    Example:
+        >>> max_episode_return("cheetah-run")
+        1000.0
+    """
+    return float(WRAPPER_SETTINGS["episode_env_steps"]) * MAX_REWARD_PER_ENV_STEP
+
 
 # Camera of the DrQ/CURL/PI-SAC protocol: 0 everywhere, 2 for quadruped (its camera 0 is far away).
 _CAMERA_BY_DOMAIN = {"quadruped": 2}

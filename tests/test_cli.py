@@ -7,7 +7,7 @@ from pisac_bench.cli import main
 def test_tasks_prints_the_table(capsys):
     assert main(["tasks"]) == 0
     out = capsys.readouterr().out
-    assert "| cheetah-run | 4 | 10000 | 10000 | 4 | 2500 | 0 | 460±93 | 801±23 |" in out
+    assert "| cheetah-run | 4 | 10000 | 10000 | 4 | 2500 | 0 | 460 ± 93 | 801 ± 23 |" in out
     assert "protocol 1.0" in out
 
 

@@ -9,7 +9,7 @@ import sys
 
 import torch
 
-__all__ = ["autocast", "resolve_device", "tune_cpu_allocator"]
+__all__ = ["autocast", "resolve_device", "torch_threads", "tune_cpu_allocator"]
 
 
 def resolve_device(device: str | torch.device | None = None) -> torch.device:
@@ -44,6 +44,13 @@ def resolve_device(device: str | torch.device | None = None) -> torch.device:
             f"device {device!r} is not one the agents run on; use cpu, cuda, cuda:N (or mps)"
         )
     return resolved
+
+
+def torch_threads(threads: int | None = None) -> int:
+    """The intra-op thread count of torch, after setting it to ``threads`` when given."""
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    return torch.get_num_threads()
 
 
 def autocast(device: torch.device, bf16: bool) -> contextlib.AbstractContextManager:

@@ -26,6 +26,7 @@ neither) and ``generative`` (CatGen replaced by the released decoders of ``y0`` 
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,6 +44,7 @@ from pisac_bench.agents.losses import (
     ema_update_,
     generative_prediction_loss,
 )
+from pisac_bench.agents.options import in_range
 from pisac_bench.agents.sac import SHIFT_PAD, AugmentedWindow, PixelSAC, SACConfig
 from pisac_bench.replay import Batch
 from pisac_bench.tasks import TaskSpec
@@ -80,6 +82,16 @@ class PISACConfig(SACConfig):
     future rewards (the paper's main MVSP comparison); False is the appendix's variant."""
     generative: bool = False
     """Generative variant: decode y0 and r0 from z instead of CatGen."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        in_range(
+            self,
+            beta=(0.0, math.inf, True),
+            smoothing_weight=(0.0, 1.0, True),
+            tau_backward=(0.0, 1.0, False),
+            ceb_lr=(0.0, math.inf, False),
+        )
 
 
 class PISAC(PixelSAC):

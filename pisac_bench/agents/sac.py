@@ -14,7 +14,7 @@ The update order is the released code's (TF-Agents SAC inside PI-SAC):
 from __future__ import annotations
 
 import copy
-import dataclasses
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +35,7 @@ from pisac_bench.agents.losses import (
     temperature_loss,
 )
 from pisac_bench.agents.networks import Actor, ConvEncoder, TwinCritic
+from pisac_bench.agents.options import config_from_options, in_range
 from pisac_bench.replay import Batch
 
 __all__ = ["AugmentedWindow", "PixelSAC", "SACConfig", "SACLearner", "StateSAC"]
@@ -76,17 +77,12 @@ class SACConfig:
     agents; inductor needs a C++ compiler on CPU, Triton on GPU). The first updates pay the compile
     time; results are close to, not bitwise equal to, the eager ones."""
 
-
-def config_from_kwargs(cls: type, config: dict[str, Any]) -> Any:
-    """Build a config dataclass, with a clear error for unknown or mistyped fields."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(config) - names)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} options {unknown}; known: {sorted(names)}")
-    for key in ("hidden", "log_std_bounds"):
-        if isinstance(config.get(key), list):
-            config = {**config, key: tuple(config[key])}
-    return cls(**config)
+    def __post_init__(self) -> None:
+        in_range(self, gamma=(0.0, 1.0, False), tau=(0.0, 1.0, False), lr=(0.0, math.inf, False))
+        if self.log_std_bounds is not None and not self.log_std_bounds[0] < self.log_std_bounds[1]:
+            raise ValueError(
+                f"log_std_bounds {list(self.log_std_bounds)} must be [low, high], low < high"
+            )
 
 
 class SACLearner(nn.Module):
@@ -219,7 +215,7 @@ class _SACAgentBase(Agent):
         device: str | torch.device | None = None,
         **config: Any,
     ) -> None:
-        self.cfg = config_from_kwargs(self.config_class, config)
+        self.cfg = config_from_options(self.config_class, config)
         self.batch_size = self.cfg.batch_size
         self.device = resolve_device(device)
         self.action_dim = _action_dim(action_space)

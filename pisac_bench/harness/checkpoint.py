@@ -54,6 +54,15 @@ class LoopState:
     evals_done: int = 0
     next_checkpoint_env_steps: int = 0
 
+    def counters(self) -> dict[str, int]:
+        """The counters that go with each metrics line."""
+        return {
+            "updates": self.updates,
+            "pretrain_updates": self.pretrain_updates,
+            "agent_steps": self.agent_steps,
+            "env_steps": self.env_steps,
+        }
+
 
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pisac_bench.tasks import TASKS, WRAPPER_SETTINGS, TaskSpec
+from pisac_bench.validation import positive_int
 
 __all__ = ["ResolvedRun", "RunConfig", "parse_env_steps", "resolve_run"]
 
@@ -68,11 +69,11 @@ class RunConfig:
     budget_env_steps: int = 100_000
     """Env steps to train for (initial collection included)."""
     device: str | None = None
-    """cpu, cuda, cuda:N; None picks CUDA when present."""
+    """cpu, cuda or cuda:N; not given (None): CUDA when present, else the CPU."""
     agent_config: dict[str, Any] = field(default_factory=dict)
-    """Keyword options for the agent's constructor (e.g. {"bf16": true})."""
+    """Options of the agent's constructor, e.g. bf16=true batch_size=128 (JSON values)."""
     env_overrides: dict[str, Any] = field(default_factory=dict)
-    """make_env overrides (action_repeat, frame_stack, image_size, camera_id): off-protocol."""
+    """make_env overrides, e.g. action_repeat=2 (also frame_stack, image_size, camera_id): off-protocol."""
     initial_collect_agent_steps: int | None = None
     """Random-policy agent steps before training (protocol: the task's)."""
     updates_per_agent_step: int | None = None
@@ -84,7 +85,7 @@ class RunConfig:
     eval_episodes: int = 10
     """Episodes per evaluation (protocol: 10)."""
     eval_workers: int | None = None
-    """Evaluation worker processes; None: one per core (up to the episodes) for pixels, 0 for states."""
+    """Evaluation worker processes; not given: one per core (up to the episodes) for pixels, 0 for states."""
     checkpoint_every_env_steps: int = 10_000
     """A checkpoint at the first episode end after every this many env steps, and at the end."""
     metrics_every_updates: int = 100
@@ -92,7 +93,7 @@ class RunConfig:
     replay_capacity: int = REPLAY_CAPACITY
     """Replay buffer slots (protocol: 100k)."""
     torch_threads: int | None = None
-    """torch intra-op threads; None keeps torch's default (one per core). Give each of several
+    """torch intra-op threads; not given: torch's default (one per core). Give each of several
     concurrent runs on one machine its share (cores / runs): oversubscribed threads spin and were
     measured 13x slower here."""
     tensorboard: bool = False
@@ -128,13 +129,6 @@ class ResolvedRun:
     off_protocol_reasons: tuple[str, ...]
 
 
-def _positive(value: Any, name: str, allow_zero: bool = False) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < (0 if allow_zero else 1):
-        bound = ">= 0" if allow_zero else ">= 1"
-        raise ValueError(f"{name} must be an int {bound}, got {value!r}")
-    return value
-
-
 def resolve_run(
     config: RunConfig,
     obs_kind: str,
@@ -155,16 +149,16 @@ def resolve_run(
     """
     spec = TASKS.get(config.task)
     reasons = list(env_off_protocol)
-    _positive(config.budget_env_steps, "budget_env_steps")
-    _positive(config.eval_episodes, "eval_episodes")
-    _positive(config.checkpoint_every_env_steps, "checkpoint_every_env_steps")
-    _positive(config.metrics_every_updates, "metrics_every_updates")
-    _positive(config.replay_capacity, "replay_capacity")
+    positive_int(config.budget_env_steps, "budget_env_steps")
+    positive_int(config.eval_episodes, "eval_episodes")
+    positive_int(config.checkpoint_every_env_steps, "checkpoint_every_env_steps")
+    positive_int(config.metrics_every_updates, "metrics_every_updates")
+    positive_int(config.replay_capacity, "replay_capacity")
     if config.max_wall_s is not None and not config.max_wall_s > 0:
         raise ValueError(f"max_wall_s must be > 0 seconds, got {config.max_wall_s!r}")
     pretrain = agent_pretrain_updates
     if config.pretrain_updates is not None:
-        pretrain = _positive(config.pretrain_updates, "pretrain_updates", allow_zero=True)
+        pretrain = positive_int(config.pretrain_updates, "pretrain_updates", minimum=0)
         if pretrain != agent_pretrain_updates:
             reasons.append(f"pretrain_updates {pretrain} != agent's {agent_pretrain_updates}")
 
@@ -173,7 +167,7 @@ def resolve_run(
             if protocol is None:
                 raise ValueError(f"{config.task} is not a benchmark task: give {name} explicitly")
             return protocol
-        _positive(value, name, allow_zero)
+        positive_int(value, name, minimum=0 if allow_zero else 1)
         if protocol is not None and value != protocol:
             reasons.append(f"{name} {value} != protocol {protocol}")
         return value
@@ -206,7 +200,7 @@ def resolve_run(
         cores = os.cpu_count() or 1
         workers = min(cores, config.eval_episodes) if obs_kind == "pixels" and cores > 1 else 0
     else:
-        workers = _positive(config.eval_workers, "eval_workers", allow_zero=True)
+        workers = positive_int(config.eval_workers, "eval_workers", minimum=0)
     return ResolvedRun(
         config=config,
         spec=spec,

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from pisac_bench.harness.records import SUPERSEDED_PREFIX, RunRecord
+from pisac_bench.stats import format_mean_std, mean_std
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
 __all__ = [
@@ -97,12 +98,6 @@ def load_runs(paths: Iterable[str | Path]) -> list[RunData]:
     return runs
 
 
-def _mean_std(scores: Sequence[float]) -> tuple[float, float]:
-    values = np.asarray(scores, dtype=float)
-    std = float(values.std(ddof=1)) if values.size > 1 else float("nan")
-    return float(values.mean()), std
-
-
 def milestone_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
     """One row per (agent, task): for each milestone the seeds' scores, mean, std, count."""
     groups: dict[tuple[str, str], list[RunData]] = defaultdict(list)
@@ -120,7 +115,7 @@ def milestone_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
             scores = {r.seed: s for r in members if (s := r.milestone(milestone)) is not None}
             cell: dict[str, Any] = {"n": len(scores), "scores": scores}
             if scores:
-                cell["mean"], cell["std"] = _mean_std(list(scores.values()))
+                cell["mean"], cell["std"] = mean_std(list(scores.values()))
             row[str(milestone)] = cell
         spec = TASKS.get(task)
         row["paper_pisac"] = {
@@ -134,19 +129,19 @@ def milestone_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
 def _cell(cell: dict[str, Any]) -> str:
     if not cell["n"]:
         return "-"
-    std = "n/a" if np.isnan(cell["std"]) else f"{cell['std']:.0f}"
-    return f"{cell['mean']:.0f} ± {std} (n={cell['n']})"
+    return f"{format_mean_std(cell['mean'], cell['std'], decimals=0)} (n={cell['n']})"
 
 
 def _paper(score: tuple[float, float] | None) -> str:
-    return "-" if score is None else f"{score[0]:g} ± {score[1]:g}"
+    return "-" if score is None else format_mean_std(*score)
 
 
 def _random_cell(returns: Sequence[float] | None) -> str:
     if not returns:
         return "-"
-    mean, std = _mean_std(returns)
-    return f"{mean:.0f} ± {std:.0f} ({len(returns)} episodes)" if len(returns) > 1 else f"{mean:.0f}"
+    mean, std = mean_std(returns)
+    episodes = f" ({len(returns)} episodes)" if len(returns) > 1 else ""
+    return format_mean_std(mean, std, decimals=0) + episodes
 
 
 def format_report(

@@ -17,6 +17,7 @@ from typing import Any, Protocol, cast
 import numpy as np
 
 from pisac_bench import seeding
+from pisac_bench.agents.device import torch_threads
 from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_agent
 from pisac_bench.harness.checkpoint import LoopState
 from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
@@ -187,12 +188,6 @@ def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None =
     )
 
 
-def _torch_threads() -> int:
-    import torch
-
-    return torch.get_num_threads()
-
-
 def config_record(run: Run) -> dict[str, Any]:
     """``config.json`` of a run: identity, config, resolved protocol values, versions, device."""
     resolved, config, built = run.resolved, run.config, run.built
@@ -218,7 +213,7 @@ def config_record(run: Run) -> dict[str, Any]:
         "versions": package_versions(),
         "device": built.device,
         "dtype": "bf16" if config.agent_config.get("bf16") else "fp32",
-        "torch_threads": _torch_threads(),
+        "torch_threads": torch_threads(),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
     }
 

@@ -12,16 +12,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TaskSpec
+from pisac_bench.validation import positive_int
 
 __all__ = ["EvalSchedule", "agent_steps_to_env_steps", "env_steps_to_agent_steps"]
-
-
-def _check_positive_int(value: object, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise TypeError(f"{what} must be an int, got {type(value).__name__}")
-    if value < 1:
-        raise ValueError(f"{what} must be >= 1, got {value}")
-    return value
 
 
 def agent_steps_to_env_steps(agent_steps: int, action_repeat: int) -> int:
@@ -31,7 +24,7 @@ def agent_steps_to_env_steps(agent_steps: int, action_repeat: int) -> int:
         >>> agent_steps_to_env_steps(250, 4)
         1000
     """
-    _check_positive_int(action_repeat, "action_repeat")
+    positive_int(action_repeat, "action_repeat")
     if agent_steps < 0:
         raise ValueError(f"agent_steps must be >= 0, got {agent_steps}")
     return agent_steps * action_repeat
@@ -47,7 +40,7 @@ def env_steps_to_agent_steps(env_steps: int, action_repeat: int) -> int:
         >>> env_steps_to_agent_steps(100_000, 4)
         25000
     """
-    _check_positive_int(action_repeat, "action_repeat")
+    positive_int(action_repeat, "action_repeat")
     if env_steps < 0:
         raise ValueError(f"env_steps must be >= 0, got {env_steps}")
     if env_steps % action_repeat:
@@ -84,9 +77,9 @@ class EvalSchedule:
     action_repeat: int
 
     def __post_init__(self) -> None:
-        _check_positive_int(self.eval_every_env_steps, "eval_every_env_steps")
-        _check_positive_int(self.budget_env_steps, "budget_env_steps")
-        _check_positive_int(self.action_repeat, "action_repeat")
+        positive_int(self.eval_every_env_steps, "eval_every_env_steps")
+        positive_int(self.budget_env_steps, "budget_env_steps")
+        positive_int(self.action_repeat, "action_repeat")
         env_steps_to_agent_steps(self.eval_every_env_steps, self.action_repeat)
         env_steps_to_agent_steps(self.budget_env_steps, self.action_repeat)
         for milestone in MILESTONES_ENV_STEPS:
@@ -108,6 +101,15 @@ class EvalSchedule:
     def agent_steps_at(self, env_steps: int) -> int:
         """The agent step count at an env step count (exact)."""
         return env_steps_to_agent_steps(env_steps, self.action_repeat)
+
+    def remaining(self, env_steps: int, agent_steps: int) -> tuple[int, int]:
+        """``(agent steps, evaluations)`` left after ``env_steps`` (``agent_steps``) to the budget.
+
+        >>> EvalSchedule(10_000, 100_000, 4).remaining(20_000, 5_000)
+        (20000, 8)
+        """
+        left_agent_steps = self.agent_steps_at(self.budget_env_steps) - agent_steps
+        return left_agent_steps, sum(1 for e in self.env_steps() if e > env_steps)
 
     def is_eval_point(self, env_steps: int) -> bool:
         """Whether an evaluation happens once ``env_steps`` env steps have been taken."""

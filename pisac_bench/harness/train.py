@@ -10,9 +10,8 @@ Per run (units in the names):
 5. at the first episode end after every ``checkpoint_every_env_steps`` (and at the end): a
    checkpoint, from which a killed run continues exactly (CPU, fixed seed).
 
-The pieces live beside this module: the resume rule in ``resume``, the wiring in ``run_setup``,
-checkpoints in ``checkpoint``, metrics and files in ``records``, progress and the wall-time limit in
-``progress``.
+Beside it: the resume rule (``resume``), the wiring (``run_setup``), checkpoints (``checkpoint``),
+metrics and files (``records``), progress and the wall-time limit (``progress``).
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pisac_bench.agents.checks import AgentError, checked_act, checked_update
-from pisac_bench.agents.device import tune_cpu_allocator
+from pisac_bench.agents.device import torch_threads, tune_cpu_allocator
 from pisac_bench.harness.checkpoint import (
     CheckpointError,
     restore_run,
@@ -41,8 +40,9 @@ from pisac_bench.harness.progress import (
     thread_change_warning,
 )
 from pisac_bench.harness.records import MetricWriter, RunRecord
-from pisac_bench.harness.resume import plan_resume
+from pisac_bench.harness.resume import ResumePlan, plan_resume
 from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
+from pisac_bench.validation import positive_int
 
 __all__ = ["PROGRESS_MODES", "TrainingFailed", "progress_line", "train"]
 
@@ -60,28 +60,18 @@ class _Session:
         self.reporter = ProgressReporter(mode, run.name, run.config.budget_env_steps, run.loop.env_steps)
         self.saved_at_env_steps = -1
 
-    def counters(self) -> dict[str, int]:
-        loop = self.run.loop
-        return {
-            "updates": loop.updates,
-            "pretrain_updates": loop.pretrain_updates,
-            "agent_steps": loop.agent_steps,
-            "env_steps": loop.env_steps,
-        }
-
     def summary(self, status: str, reason: str | None = None) -> dict[str, Any]:
         return run_summary(self.run, status, self.clock.summary_fields(), reason)
 
     def update(self, pretrain: bool) -> None:
-        run = self.run
-        built = run.built
+        run, built = self.run, self.run.built
         batch = run.buffer.sample(built.batch_size, built.window_agent_steps, device=built.device)
         metrics = checked_update(built.agent, batch, pretrain=pretrain, read=False)
         if pretrain:
             run.loop.pretrain_updates += 1
         else:
             run.loop.updates += 1
-        self.metrics.add(metrics, self.counters())
+        self.metrics.add(metrics, self.run.loop.counters())
 
     def evaluate(self) -> None:
         run, started = self.run, time.perf_counter()
@@ -91,10 +81,8 @@ class _Session:
             self.clock.add_eval(time.perf_counter() - started)
         run.evals.append(entry)
         run.loop.evals_done += 1
-        schedule, loop = run.schedule, run.loop
-        left_agent_steps = schedule.agent_steps_at(run.config.budget_env_steps) - loop.agent_steps
-        left_evals = sum(1 for e in schedule.env_steps() if e > loop.env_steps)
-        left_s = self.clock.left_s(left_agent_steps, left_evals)
+        loop = run.loop
+        left_s = self.clock.left_s(*run.schedule.remaining(loop.env_steps, loop.agent_steps))
         # The line before the record, so that a line exists for each evaluation saved.
         self.reporter.evaluated(loop.env_steps, entry["mean_return"], self.clock, left_s)
         self.record.write_evals(run.evals)
@@ -102,7 +90,7 @@ class _Session:
 
     def checkpoint(self) -> None:
         run = self.run
-        self.metrics.flush(self.counters())
+        self.metrics.flush(run.loop.counters())
         self.saved_at_env_steps = run.loop.env_steps
         save_run(
             self.record.checkpoint_dir, run.loop, run.built.agent, run.buffer, run.env, run.action_rng
@@ -158,8 +146,12 @@ class _Session:
                 if loop.env_steps != self.saved_at_env_steps:
                     self.checkpoint()
                 return self.clock.stop_reason(loop.env_steps)
-        self.metrics.flush(self.counters())
+        self.metrics.flush(self.run.loop.counters())
         return None
+
+    def close(self) -> None:
+        self.reporter.close()
+        self.metrics.close()
 
     def fail(self, reason: str) -> TrainingFailed:
         """Record the run as failed, with the traceback being handled, and the error to raise."""
@@ -169,21 +161,47 @@ class _Session:
         return TrainingFailed(f"{reason} (traceback in {path})")
 
 
-def _resume(run: Run, record: RunRecord) -> list[dict[str, Any]]:
-    """Load the checkpoint into ``run``; returns the metric lines up to it. Writes nothing."""
-    run.loop = restore_run(record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng)
-    run.evals = [e for e in record.evals() if e["env_steps"] <= run.loop.env_steps]
-    recorded = record.config().get("torch_threads") if record.exists() else None
-    threads = thread_change_warning(recorded, _torch_threads())
-    if threads is not None:
-        print(f"warning: {record.dir}: {threads}", file=sys.stderr)
-    return [m for m in record.metrics() if m["updates"] <= run.loop.updates]
+def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
+    """Resume from the checkpoint (or set an earlier try aside), then write the config."""
+    lines: list[dict[str, Any]] = []
+    if plan.action in ("resume", "extend"):
+        run.loop = restore_run(
+            record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
+        )
+        run.evals = [e for e in record.evals() if e["env_steps"] <= run.loop.env_steps]
+        lines = [m for m in record.metrics() if m["updates"] <= run.loop.updates]
+        recorded = record.config().get("torch_threads") if record.exists() else None
+        threads = thread_change_warning(recorded, torch_threads())
+        if threads is not None:
+            print(f"warning: {record.dir}: {threads}", file=sys.stderr)
+    tensorboard = record.dir / "tensorboard" if run.config.tensorboard else None
+    metrics = MetricWriter(run.config.agent, run.config.metrics_every_updates, lines, tensorboard)
+    if plan.warning is not None:
+        kept = record.set_aside()
+        print(
+            f"warning: {plan.warning}, and the earlier try's record is kept in {kept}", file=sys.stderr
+        )
+    session = _Session(run, record, metrics, mode)
+    record.dir.mkdir(parents=True, exist_ok=True)
+    record.write_config(config_record(run))
+    record.write_summary(session.summary("running"))
+    return session
 
 
-def _torch_threads() -> int:
-    import torch
-
-    return torch.get_num_threads()
+def _train_to_end(session: _Session) -> str | None:
+    """The loop, with a failure recorded as such; returns the reason of a stop, or None."""
+    try:
+        return session.loop()
+    except AgentError as error:
+        raise session.fail(f"agent error: {error}") from error
+    except (KeyboardInterrupt, CheckpointError):
+        raise
+    except Exception as error:
+        where = traceback.extract_tb(error.__traceback__)[-1]
+        reason = f"{type(error).__name__}: {error} (at {Path(where.filename).name}:{where.lineno})"
+        raise session.fail(f"error during training: {reason}") from error
+    finally:
+        session.close()
 
 
 def train(
@@ -198,17 +216,15 @@ def train(
     ``progress`` is one of :data:`PROGRESS_MODES`, or True (bar), False (off), None (auto).
     ``env_factory`` builds the envs as ``make_env`` does (the default; tests pass fakes).
 
-    Returns the summary. A finished run with at least this budget is left as it is; a larger
-    budget extends it from its final checkpoint. A run with evaluations but no checkpoint (a
-    fresh machine, a deleted folder) starts over, its earlier record moved to ``superseded-*/``.
-    Nothing is written before the config, agent and checkpoint have been accepted.
+    Returns the summary. What a run directory asks for (nothing, resume, extend, start over) is
+    :func:`~pisac_bench.harness.resume.decide_resume`'s rule. Nothing is written before the config,
+    the agent and the checkpoint have been accepted.
 
     Raises:
         TrainingFailed: the agent or the environment failed; the record says why, and its
             ``traceback.txt`` where.
         RunRecordError: ``run_dir`` holds another run or a damaged record.
-        CheckpointError: the checkpoint is missing a file, truncated or corrupt (the record is
-            left as it was).
+        CheckpointError: the checkpoint is damaged (the record is left as it was).
         ValueError: invalid config (unknown task or agent, bad setting).
     """
     mode = progress_mode(progress)
@@ -218,46 +234,15 @@ def train(
         return record.summary()
     tune_cpu_allocator()
     if config.torch_threads is not None:
-        import torch
-
-        torch.set_num_threads(int(config.torch_threads))
+        torch_threads(positive_int(config.torch_threads, "torch_threads"))
     run = build_run(config, Path(run_dir), env_factory)
     try:
-        metric_lines = _resume(run, record) if plan.action in ("resume", "extend") else []
-        tensorboard = record.dir / "tensorboard" if config.tensorboard else None
-        metrics = MetricWriter(config.agent, config.metrics_every_updates, metric_lines, tensorboard)
-        if plan.warning is not None:
-            kept = record.set_aside()
-            print(
-                f"warning: {plan.warning}, and the earlier try's record is kept in {kept}",
-                file=sys.stderr,
-            )
-        session = _Session(run, record, metrics, mode)
-        try:
-            record.dir.mkdir(parents=True, exist_ok=True)
-            record.write_config(config_record(run))
-            record.write_summary(session.summary("running"))
-            try:
-                stopped = session.loop()
-            except AgentError as error:
-                raise session.fail(f"agent error: {error}") from error
-            except (KeyboardInterrupt, CheckpointError):
-                raise
-            except Exception as error:
-                where = traceback.extract_tb(error.__traceback__)[-1]
-                reason = (
-                    f"{type(error).__name__}: {error} (at {Path(where.filename).name}:{where.lineno})"
-                )
-                raise session.fail(f"error during training: {reason}") from error
-        finally:
-            session.reporter.close()
-            metrics.close()
+        session = _open(run, record, plan, mode)
+        stopped = _train_to_end(session)
         record.write_evals(run.evals)
-        record.write_metrics(metrics.lines)
-        if stopped is not None:
-            summary = session.summary("running", stopped)
-        else:
-            summary = session.summary("finished")
+        record.write_metrics(session.metrics.lines)
+        summary = session.summary("running" if stopped else "finished", stopped)
+        if stopped is None:
             summary["agent_state_sha256"] = state_sha256(run.built.agent.state_dict())
         record.write_summary(summary)
         return summary

@@ -13,8 +13,6 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from pisac_bench.harness.records import RunRecord, atomic_write_text
 from pisac_bench.harness.report import find_runs
 from pisac_bench.leaderboards.validate import (
@@ -24,6 +22,8 @@ from pisac_bench.leaderboards.validate import (
     entry_key,
     validate_data,
 )
+from pisac_bench.leaderboards.versions import run_versions
+from pisac_bench.stats import mean_std
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, PROTOCOL_VERSION, protocol_hash
 
 __all__ = [
@@ -31,7 +31,6 @@ __all__ = [
     "empty_leaderboard",
     "measured_entries",
     "merge_entries",
-    "mean_std",
     "scored_entry",
     "write_leaderboard",
 ]
@@ -59,12 +58,6 @@ def empty_leaderboard(description: str = "") -> dict[str, Any]:
         "sources": {},
         "entries": [],
     }
-
-
-def mean_std(values: list[float]) -> tuple[float, float | None]:
-    """Mean and sample std (ddof=1; None for one value) of per-seed scores."""
-    array = np.asarray(values, dtype=float)
-    return float(array.mean()), (float(array.std(ddof=1)) if array.size > 1 else None)
 
 
 def scored_entry(
@@ -184,6 +177,7 @@ def measured_entries(
                                 ).hexdigest(),
                                 "device": str(c.get("device", "")),
                                 "dtype": str(c.get("dtype", "")),
+                                "versions": run_versions(c.get("versions", {})),
                             }
                             for p, c, _ in reached
                         ],

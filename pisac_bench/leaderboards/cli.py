@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +65,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         try:
             data = load_leaderboard(path)
         except LeaderboardInvalid as error:
-            print(error)
+            print(error, file=sys.stderr)
             failed = True
             continue
         print(

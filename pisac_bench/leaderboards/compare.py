@@ -21,10 +21,11 @@ from pisac_bench.leaderboards.aggregate import (
     probability_of_improvement,
     score_matrices,
 )
-from pisac_bench.leaderboards.render import format_number
+from pisac_bench.leaderboards.versions import simulator_note
+from pisac_bench.stats import format_mean_std
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
-__all__ = ["Comparison", "compare", "format_comparison", "mean_std_text", "resolve_label"]
+__all__ = ["Comparison", "compare", "format_comparison", "resolve_label"]
 
 
 @dataclass
@@ -99,6 +100,9 @@ def compare(
                 }
             )
         result = Comparison(agent, baseline, budget, rows)
+        note = simulator_note(cells[k][t] for k in (agent, baseline) for t in tasks)
+        if note is not None:
+            result.caveats.append(note.removeprefix("note: "))
         both_per_seed = all(cells[k][t]["scores"] is not None for k in (agent, baseline) for t in tasks)
         if both_per_seed:
             matrices = score_matrices(data["entries"], budget, agents=[agent, baseline], tasks=tasks)
@@ -120,20 +124,6 @@ def compare(
     return out
 
 
-def _fmt(value: float | None) -> str:
-    return "-" if value is None else format_number(round(value, 1))
-
-
-def mean_std_text(mean: float, std: float | None) -> str:
-    """``mean ± std``, or the mean alone where the std is unknown (one seed, an unreported std).
-
-    Example:
-        >>> mean_std_text(975.64, 3.21), mean_std_text(978.6, None)
-        ('975.6 ± 3.2', '978.6')
-    """
-    return _fmt(mean) if std is None else f"{_fmt(mean)} ± {_fmt(std)}"
-
-
 def format_comparison(results: list[Comparison]) -> str:
     """Markdown of :func:`compare`'s results."""
     out = []
@@ -146,8 +136,8 @@ def format_comparison(results: list[Comparison]) -> str:
         ]
         for row in r.rows:
             out.append(
-                f"| {row['task']} | {mean_std_text(row['agent_mean'], row['agent_std'])} | "
-                f"{mean_std_text(row['baseline_mean'], row['baseline_std'])} | "
+                f"| {row['task']} | {format_mean_std(row['agent_mean'], row['agent_std'])} | "
+                f"{format_mean_std(row['baseline_mean'], row['baseline_std'])} | "
                 f"{row['difference']:+.1f} |"
             )
         out.append("")

@@ -25,11 +25,12 @@ from pisac_bench.leaderboards.aggregate import (
     aggregate_intervals,
     score_matrices,
 )
+from pisac_bench.leaderboards.versions import simulator_note
+from pisac_bench.stats import format_mean_std, format_number
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
 __all__ = [
     "PLANET_TASKS",
-    "format_number",
     "per_seed_lines",
     "render_html",
     "render_markdown",
@@ -47,20 +48,8 @@ PLANET_TASKS = (
 )
 
 
-def format_number(value: float) -> str:
-    """``816`` for integer values, else one decimal.
-
-    Example:
-        >>> format_number(816), format_number(812.34)
-        ('816', '812.3')
-    """
-    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
-
-
 def _cell(entry: dict[str, Any]) -> str:
-    text = format_number(entry["mean"])
-    if entry["std"] is not None:
-        text += f" ± {format_number(entry['std'])}"
+    text = format_mean_std(entry["mean"], entry["std"])
     if entry["n_seeds"] is not None:
         text += f" ({entry['n_seeds']})"
     return text
@@ -149,6 +138,9 @@ def render_markdown(data: dict[str, Any], *, per_seed: bool = False) -> str:
                 + " | ".join(_cell(cells[t]) if t in cells else "-" for t in tasks)
                 + " |"
             )
+        note = simulator_note(e for _, cells in rows for e in cells.values())
+        if note is not None:
+            out += ["", note]
     seed_lines = per_seed_lines(data) if per_seed else []
     if seed_lines:
         out += ["", "## Per-seed scores", "", *seed_lines]

@@ -29,7 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS, WRAPPER_SETTINGS, get_task
+from pisac_bench.tasks import (
+    MAX_REWARD_PER_ENV_STEP,
+    MILESTONES_ENV_STEPS,
+    TASKS,
+    WRAPPER_SETTINGS,
+    get_task,
+    max_episode_return,
+)
 
 __all__ = [
     "MAX_FILE_BYTES",
@@ -69,7 +76,8 @@ class LeaderboardInvalid(ValueError):
         lines = "\n".join(f"  {p}" for p in problems[:50])
         more = f"\n  ... and {len(problems) - 50} more" if len(problems) > 50 else ""
         super().__init__(
-            f"{source} is not a valid leaderboard ({len(problems)} problems):\n{lines}{more}"
+            f"{source} is not a valid leaderboard ({len(problems)} problem"
+            f"{'' if len(problems) == 1 else 's'}):\n{lines}{more}"
         )
 
 
@@ -96,9 +104,30 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a number JSON allows (NaN and Infinity are not JSON)")
 
 
+#: Nesting deeper than this is no leaderboard (the schema's is 5).
+MAX_DEPTH = 32
+
+
+def _depth(data: Any) -> int:
+    """How deeply ``data`` nests lists and objects (iteratively, so any depth is measured)."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, (dict, list)):
+            deepest = max(deepest, depth)
+            items = value.values() if isinstance(value, dict) else value
+            stack.extend((item, depth + 1) for item in items)
+    return deepest
+
+
 def _parse(text: str, source: str) -> Any:
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        data = json.loads(text, parse_constant=_reject_constant)
+    except RecursionError:
+        raise LeaderboardInvalid(
+            source,
+            [LeaderboardProblem("$", f"nested too deeply (leaderboards nest at most {MAX_DEPTH})")],
+        ) from None
     except json.JSONDecodeError as error:
         ends = text.rstrip()
         truncated = error.pos >= len(ends) or (ends[:1] in "{[" and not ends.endswith(("}", "]")))
@@ -113,6 +142,17 @@ def _parse(text: str, source: str) -> Any:
         ) from None
     except ValueError as error:
         raise LeaderboardInvalid(source, [LeaderboardProblem("$", str(error))]) from None
+    depth = _depth(data)
+    if depth > MAX_DEPTH:
+        raise LeaderboardInvalid(
+            source,
+            [
+                LeaderboardProblem(
+                    "$", f"nested {depth} levels deep; leaderboards nest at most {MAX_DEPTH}"
+                )
+            ],
+        )
+    return data
 
 
 def _discriminating(error: Any) -> bool:
@@ -149,10 +189,22 @@ def _one_of_problems(error: Any) -> list[LeaderboardProblem]:
     ]
 
 
+#: Why a score lies in [0, 1000], for the schema's bound.
+_RETURN_BOUND = (
+    f"an episode returns between 0 and {WRAPPER_SETTINGS['episode_env_steps']} "
+    f"({WRAPPER_SETTINGS['episode_env_steps']} env steps x a reward in [0, {MAX_REWARD_PER_ENV_STEP:g}])"
+)
+
+
 def _problems_of(error: Any) -> list[LeaderboardProblem]:
     if error.validator == "oneOf" and error.context:
         return _one_of_problems(error)
-    return [LeaderboardProblem(json_path(error.absolute_path), error.message)]
+    message = error.message
+    if error.validator in ("minimum", "maximum") and error.schema.get("description", "").startswith(
+        "An episode return"
+    ):
+        message += f": {_RETURN_BOUND}"
+    return [LeaderboardProblem(json_path(error.absolute_path), message)]
 
 
 def _schema_problems(data: Any) -> list[LeaderboardProblem]:
@@ -201,6 +253,20 @@ def _entry_problems(entry: dict[str, Any], at: str, data: dict[str, Any]) -> lis
             f"{entry['budget_env_steps']} is not a milestone; budgets are {list(MILESTONES_ENV_STEPS)} env steps",
         )
     scores, provenance = entry["scores"], entry["provenance"]
+    top = max_episode_return(task)
+    bounded = [("mean", entry["mean"])] + [
+        (f"scores[{i}].score", s["score"]) for i, s in enumerate(scores or [])
+    ]
+    for field, value in bounded:
+        if not 0.0 <= value <= top:
+            problem(
+                field,
+                f"{value} is outside [0, {top:g}]: an episode of {task} returns at most {top:g} "
+                f"({WRAPPER_SETTINGS['episode_env_steps']} env steps x a reward of at most "
+                f"{MAX_REWARD_PER_ENV_STEP:g})",
+            )
+    if entry["std"] is not None and entry["std"] > top:
+        problem("std", f"{entry['std']} is larger than the largest return {top:g}")
     if scores is not None:
         values = np.array([s["score"] for s in scores], dtype=float)
         seeds = [s["seed"] for s in scores]

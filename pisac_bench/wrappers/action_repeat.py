@@ -6,6 +6,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from pisac_bench.validation import positive_int
+
 __all__ = ["ActionRepeat"]
 
 
@@ -31,12 +33,8 @@ class ActionRepeat(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, action_repeat: int) -> None:
-        if isinstance(action_repeat, bool) or not isinstance(action_repeat, int):
-            raise TypeError(f"action_repeat must be an int, got {type(action_repeat).__name__}")
-        if action_repeat < 1:
-            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
         super().__init__(env)
-        self.action_repeat = action_repeat
+        self.action_repeat = positive_int(action_repeat, "action_repeat")
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the inner env; ``info["env_steps"]`` is 0."""

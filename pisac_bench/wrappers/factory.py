@@ -7,6 +7,7 @@ import difflib
 import gymnasium as gym
 
 from pisac_bench.tasks import TASKS, WRAPPER_SETTINGS, default_camera_id
+from pisac_bench.validation import positive_int
 from pisac_bench.wrappers.action_repeat import ActionRepeat
 from pisac_bench.wrappers.dm_control_env import DMControlEnv, suite_task_names
 from pisac_bench.wrappers.frame_stack import FrameStack
@@ -15,14 +16,6 @@ from pisac_bench.wrappers.protocol_env import ProtocolEnv
 from pisac_bench.wrappers.settings import EnvSettings, ObsKind
 
 __all__ = ["EnvSettings", "make_env", "resolve_env_settings"]
-
-
-def _positive_int(value: object, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{what} must be a positive int, got {value!r}")
-    if value < 1:
-        raise ValueError(f"{what} must be >= 1, got {value}")
-    return value
 
 
 def _split_task(task: str) -> tuple[str, str]:
@@ -73,13 +66,13 @@ def resolve_env_settings(
         if extra:
             raise ValueError(f"{', '.join(extra)} apply to pixel observations only, not to states")
     protocol_ar = spec.action_repeat if spec else None
-    ar = _positive_int(action_repeat, "action_repeat") if action_repeat is not None else protocol_ar
+    ar = positive_int(action_repeat, "action_repeat") if action_repeat is not None else protocol_ar
     assert ar is not None
     if spec is not None and ar != spec.action_repeat:
         reasons.append(f"action_repeat {ar} != protocol {spec.action_repeat}")
 
     default_stack = int(WRAPPER_SETTINGS["frame_stack"])
-    stack = _positive_int(frame_stack, "frame_stack") if frame_stack is not None else default_stack
+    stack = positive_int(frame_stack, "frame_stack") if frame_stack is not None else default_stack
     if obs == "pixels" and stack != default_stack:
         reasons.append(f"frame_stack {stack} != protocol {default_stack}")
 
@@ -87,11 +80,11 @@ def resolve_env_settings(
     if image_size is None:
         hw = default_hw
     elif isinstance(image_size, int) and not isinstance(image_size, bool):
-        hw = (_positive_int(image_size, "image_size"), image_size)
+        hw = (positive_int(image_size, "image_size"), image_size)
     elif isinstance(image_size, tuple) and len(image_size) == 2:
         hw = (
-            _positive_int(image_size[0], "image height"),
-            _positive_int(image_size[1], "image width"),
+            positive_int(image_size[0], "image height"),
+            positive_int(image_size[1], "image width"),
         )
     else:
         raise ValueError(f"image_size must be an int or an (height, width) tuple, got {image_size!r}")

@@ -9,6 +9,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from pisac_bench.validation import positive_int
+
 __all__ = ["FrameStack"]
 
 
@@ -33,10 +35,7 @@ class FrameStack(gym.ObservationWrapper):
     """
 
     def __init__(self, env: gym.Env, num_frames: int) -> None:
-        if isinstance(num_frames, bool) or not isinstance(num_frames, int):
-            raise TypeError(f"num_frames must be an int, got {type(num_frames).__name__}")
-        if num_frames < 1:
-            raise ValueError(f"num_frames must be >= 1, got {num_frames}")
+        num_frames = positive_int(num_frames, "num_frames")
         inner = env.observation_space
         if not isinstance(inner, spaces.Box) or len(inner.shape) != 3:
             raise ValueError(f"FrameStack needs channel-first (C, H, W) Box observations, got {inner}")

@@ -110,3 +110,10 @@ class StrictConstructorAgent(RandomStateAgent):
     def __init__(self, observation_space, action_space, *, seed, device):
         assert isinstance(device, str) and device, f"device must be a device name, got {device!r}"
         super().__init__(observation_space, action_space, seed=seed, device=device)
+
+
+class BrokenConstructorAgent(RandomStateAgent):
+    """Its constructor fails with an error of its own (not a bad option)."""
+
+    def __init__(self, observation_space, action_space, *, seed, device):
+        raise RuntimeError("out of GPU memory")

@@ -110,3 +110,28 @@ def test_reference_agents_pass_the_check(name):
     assert "loss/critic" in report.last_metrics
     if name == "pisac":
         assert "ceb/I_YZ_y0_nats" in report.last_metrics
+
+
+@pytest.mark.slow
+def test_the_stable_baselines3_example_trains_and_resumes_exactly(tmp_path, monkeypatch):
+    """docs/examples/sb3_sac_agent.py: passes check-agent, trains, and a run stopped at its
+    wall-time limit and resumed gives the uninterrupted run's evaluations (its state_dict is whole)."""
+    pytest.importorskip("stable_baselines3", reason="the SB3 example needs stable-baselines3")
+    from pisac_bench.harness.config import RunConfig
+    from pisac_bench.harness.train import train
+
+    monkeypatch.syspath_prepend(str(ROOT / "docs" / "examples"))
+    agent = "sb3_sac_agent:SB3SACAgent"
+    assert check_agent(agent, device="cpu").updates == 5
+    config = RunConfig(
+        agent=agent, task="cartpole-swingup", budget_env_steps=3000, device="cpu",
+        initial_collect_agent_steps=250, eval_episodes=2, agent_config={"batch_size": 64},
+    )  # fmt: skip
+    whole = train(config, tmp_path / "whole", progress=False, env_factory=make_fake_env)
+    assert whole["status"] == "finished" and whole["updates"] == (750 - 250) * 2
+    import dataclasses
+
+    cut = dataclasses.replace(config, max_wall_s=1e-3)
+    assert train(cut, tmp_path / "cut", progress=False, env_factory=make_fake_env)["env_steps"] == 1000
+    resumed = train(config, tmp_path / "cut", progress=False, env_factory=make_fake_env)
+    assert resumed["agent_state_sha256"] == whole["agent_state_sha256"]

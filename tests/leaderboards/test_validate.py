@@ -236,7 +236,7 @@ def test_malformed_file(tmp_path, capsys, name, make, path, reason):
     target.write_text(make())
     before = target.read_bytes()
     assert main(["leaderboard", "validate", str(target)]) == 2
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     # The precise line: path and reason together.
     assert any(line.strip().startswith(f"{path}: ") and reason in line for line in out.splitlines()), out
     assert target.read_bytes() == before
@@ -252,17 +252,17 @@ def test_huge_file_is_refused_before_parsing(tmp_path, capsys):
     with target.open("wb") as handle:
         handle.truncate(MAX_FILE_BYTES + 1)
     assert main(["leaderboard", "validate", str(target)]) == 2
-    assert f"$: file is {MAX_FILE_BYTES + 1} bytes" in capsys.readouterr().out
+    assert f"$: file is {MAX_FILE_BYTES + 1} bytes" in capsys.readouterr().err
 
 
 def test_unreadable_inputs(tmp_path, capsys):
     (tmp_path / "binary.json").write_bytes(b"\xff\xfe{}")
     assert main(["leaderboard", "validate", str(tmp_path / "binary.json")]) == 2
-    assert "$: not UTF-8 text" in capsys.readouterr().out
+    assert "$: not UTF-8 text" in capsys.readouterr().err
     assert main(["leaderboard", "validate", str(tmp_path)]) == 2  # a directory
-    assert "$: cannot read the file" in capsys.readouterr().out
+    assert "$: cannot read the file" in capsys.readouterr().err
     assert main(["leaderboard", "validate", str(tmp_path / "missing.json")]) == 2
-    assert "$: cannot read the file" in capsys.readouterr().out
+    assert "$: cannot read the file" in capsys.readouterr().err
 
 
 def test_render_and_compare_refuse_a_bad_file(tmp_path, capsys):

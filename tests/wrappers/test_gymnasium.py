@@ -86,9 +86,9 @@ def test_frame_stack_on_channel_axis_oldest_first():
 
 
 def test_wrapper_argument_errors():
-    with pytest.raises(ValueError, match="action_repeat must be >= 1"):
+    with pytest.raises(ValueError, match="action_repeat must be an int >= 1, got 0"):
         ActionRepeat(CountingEnv(), 0)
-    with pytest.raises(TypeError, match="action_repeat must be an int"):
+    with pytest.raises(ValueError, match="action_repeat must be an int >= 1, got 2.5"):
         ActionRepeat(CountingEnv(), 2.5)
-    with pytest.raises(ValueError, match="num_frames must be >= 1"):
+    with pytest.raises(ValueError, match="num_frames must be an int >= 1, got 0"):
         FrameStack(CountingEnv(), 0)

@@ -1,0 +1,172 @@
+"""``pisac-bench verify RUN_DIR``: re-run a record's configuration from scratch and compare.
+
+The run is repeated to ``env_steps`` (default: the record's checkpoint interval) in a temporary
+directory, with the record's seed, options, device and torch threads, and each evaluation it shares
+with the record is compared bit for bit (every episode's return). The report also names what differs
+between the record and this machine: package versions (a mujoco or dm-control release moves seeded
+runs), torch threads and device. Exit status: 0 identical, 1 different, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.records import RunRecord, RunRecordError
+from pisac_bench.harness.run_setup import EnvFactory, package_versions
+
+__all__ = ["Verification", "format_verification", "verification_config", "verify_run"]
+
+
+@dataclass
+class Verification:
+    """What :func:`verify_run` found."""
+
+    run_dir: str
+    env_steps: int
+    compared: int
+    """Evaluations compared (those of the record at or before ``env_steps``)."""
+    first_difference: dict[str, Any] | None
+    """``env_steps``, ``episode``, and the ``recorded`` and ``rerun`` return and mean, or None."""
+    versions: dict[str, tuple[str, str]] = field(default_factory=dict)
+    """Packages whose version differs: name -> (record's, this machine's)."""
+    torch_threads: tuple[Any, Any] = (None, None)
+    device: tuple[Any, Any] = (None, None)
+
+    @property
+    def identical(self) -> bool:
+        """Whether every compared evaluation is the same, bit for bit."""
+        return self.first_difference is None
+
+
+def verification_config(record: RunRecord, env_steps: int | None) -> RunConfig:
+    """The record's config, to ``env_steps``, without its videos, TensorBoard or wall-time limit.
+
+    Raises:
+        RunRecordError: no record, a config this version cannot read, or ``env_steps`` beyond what
+            the record reached.
+    """
+    if not record.exists():
+        raise RunRecordError(f"{record.dir} holds no run record (no config.json); give a run directory")
+    saved = record.config()
+    known = {f.name for f in dataclasses.fields(RunConfig)}
+    given = dict(saved.get("config", {}))
+    unknown = sorted(set(given) - known)
+    if unknown:
+        raise RunRecordError(
+            f"{record.config_path} has config fields {unknown} that this pisac-bench does not know; "
+            "verify it with the version that made it"
+        )
+    config = RunConfig(**given)
+    reached = int(record.summary().get("env_steps") or 0)
+    target = int(env_steps if env_steps is not None else config.checkpoint_every_env_steps)
+    target = min(target, config.budget_env_steps) if env_steps is None else target
+    if not 1 <= target <= reached:
+        raise RunRecordError(
+            f"the record in {record.dir} reached {reached} env steps; verify at most that many "
+            f"(asked {target})"
+        )
+    return dataclasses.replace(
+        config,
+        budget_env_steps=target,
+        device=saved.get("device", config.device),
+        torch_threads=saved.get("torch_threads", config.torch_threads),
+        video_env_steps=(),
+        tensorboard=False,
+        max_wall_s=None,
+    )
+
+
+def _first_difference(
+    recorded: list[dict[str, Any]], rerun: list[dict[str, Any]]
+) -> tuple[int, dict[str, Any] | None]:
+    by_steps = {e["env_steps"]: e for e in rerun}
+    compared = 0
+    for entry in recorded:
+        again = by_steps.get(entry["env_steps"])
+        if again is None:
+            return compared, {"env_steps": entry["env_steps"], "missing": True}
+        compared += 1
+        for k, (a, b) in enumerate(zip(entry["returns"], again["returns"], strict=False)):
+            if a != b:
+                return compared, {
+                    "env_steps": entry["env_steps"],
+                    "episode": k,
+                    "recorded": a,
+                    "rerun": b,
+                    "recorded_mean": entry["mean_return"],
+                    "rerun_mean": again["mean_return"],
+                }
+    return compared, None
+
+
+def verify_run(
+    run_dir: str | Path,
+    env_steps: int | None = None,
+    *,
+    env_factory: EnvFactory | None = None,
+) -> Verification:
+    """Re-run the record in ``run_dir`` to ``env_steps`` and compare (see the module docstring)."""
+    from pisac_bench.harness.train import train
+
+    record = RunRecord(run_dir)
+    config = verification_config(record, env_steps)
+    saved = record.config()
+    with tempfile.TemporaryDirectory(prefix="pisac-bench-verify-") as work:
+        rerun_dir = Path(work) / "run"
+        train(config, rerun_dir, progress=False, env_factory=env_factory)
+        rerun = RunRecord(rerun_dir)
+        rerun_config, rerun_evals = rerun.config(), rerun.evals()
+    recorded = [e for e in record.evals() if e["env_steps"] <= config.budget_env_steps]
+    compared, difference = _first_difference(recorded, rerun_evals)
+    here, there = package_versions(), saved.get("versions", {})
+    versions = {
+        name: (str(there.get(name, "unknown")), here[name])
+        for name in here
+        if name != "pisac-bench" and str(there.get(name, "unknown")) != here[name]
+    }
+    return Verification(
+        run_dir=str(run_dir),
+        env_steps=config.budget_env_steps,
+        compared=compared,
+        first_difference=difference,
+        versions=versions,
+        torch_threads=(saved.get("torch_threads"), rerun_config.get("torch_threads")),
+        device=(saved.get("device"), rerun_config.get("device")),
+    )
+
+
+def format_verification(result: Verification) -> str:
+    """The report of a verification, as ``pisac-bench verify`` prints it."""
+    lines = [f"verify {result.run_dir} from scratch to {result.env_steps:,} env steps"]
+    for what, (recorded, now) in (("torch threads", result.torch_threads), ("device", result.device)):
+        same = "the same" if recorded == now else f"{now} here"
+        lines.append(f"  {what}: record {recorded}, {same}")
+    if result.versions:
+        for name, (recorded, now) in sorted(result.versions.items()):
+            lines.append(f"  {name}: record {recorded}, {now} here")
+    else:
+        lines.append("  package versions: the record's")
+    difference = result.first_difference
+    if difference is None:
+        lines.append(f"identical: all {result.compared} evaluations equal bit for bit")
+    elif difference.get("missing"):
+        lines.append(f"different: the rerun has no evaluation at {difference['env_steps']:,} env steps")
+    else:
+        lines.append(
+            f"different: first at {difference['env_steps']:,} env steps, episode {difference['episode']}: "
+            f"record {difference['recorded']!r}, rerun {difference['rerun']!r} (means "
+            f"{difference['recorded_mean']!r} and {difference['rerun_mean']!r}); "
+            f"{result.compared - 1} evaluations before it are identical"
+        )
+        moved = [n for n in ("mujoco", "dm-control") if n in result.versions]
+        if moved:
+            lines.append(
+                f"  {' and '.join(moved)} differ from the record's: a simulator release moves seeded "
+                "runs (docs/reproducing.md); install requirements/cpu-lock.txt to repeat the record"
+            )
+    return "\n".join(lines)

@@ -1,0 +1,81 @@
+"""``pisac-bench verify``: a rerun from scratch compared with the record, bit for bit."""
+
+import dataclasses
+import json
+
+import pytest
+
+from pisac_bench.cli import main
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.train import train
+from pisac_bench.harness.verify import verify_run
+from tests.fakes import make_fake_env
+
+CONFIG = RunConfig(
+    agent="tests.agents.custom_agents:RandomStateAgent",
+    task="cartpole-swingup",
+    seed=5,
+    budget_env_steps=3000,
+    initial_collect_agent_steps=250,
+    eval_episodes=2,
+    checkpoint_every_env_steps=2000,
+)
+#: A learning agent, on the fake env: its evaluations depend on every update.
+LEARNING = dataclasses.replace(
+    CONFIG, agent="state-sac", updates_per_agent_step=1, agent_config={"batch_size": 16}
+)
+
+
+@pytest.fixture
+def record(tmp_path):
+    """A short seeded run on the real cartpole-swingup (seconds of physics)."""
+    run_dir = tmp_path / "run"
+    assert train(CONFIG, run_dir, progress=False)["status"] == "finished"
+    return run_dir
+
+
+def test_a_faithful_record_is_identical(record, capsys):
+    assert main(["verify", str(record)]) == 0
+    out = capsys.readouterr().out
+    # The default depth is the record's checkpoint interval: evaluations at 0, 1000 and 2000.
+    assert "to 2,000 env steps" in out and "identical: all 3 evaluations equal bit for bit" in out
+    assert "torch threads: record" in out and "package versions: the record's" in out
+    assert main(["verify", str(record), "--env-steps", "3000"]) == 0
+    assert "identical: all 4 evaluations" in capsys.readouterr().out
+
+
+def test_a_changed_return_is_reported_with_both_values(record, capsys):
+    evals = json.loads((record / "evals.json").read_text())
+    true_value = evals[2]["returns"][1]
+    evals[2]["returns"][1] = true_value + 1e-9
+    (record / "evals.json").write_text(json.dumps(evals))
+    assert main(["verify", str(record)]) == 1
+    out = capsys.readouterr().out
+    assert "different: first at 2,000 env steps, episode 1" in out
+    assert f"record {true_value + 1e-9!r}, rerun {true_value!r}" in out
+    assert "2 evaluations before it are identical" in out
+
+
+def test_other_package_versions_are_named(record, capsys):
+    config = json.loads((record / "config.json").read_text())
+    config["versions"]["mujoco"] = "3.0.0"
+    config["torch_threads"] = 1
+    (record / "config.json").write_text(json.dumps(config))
+    result = verify_run(record, 1000)
+    assert result.identical  # the same numbers: the record only claims another mujoco
+    assert result.versions["mujoco"][0] == "3.0.0"
+    assert main(["verify", str(record), "--env-steps", "1000"]) == 0
+    out = capsys.readouterr().out
+    assert "mujoco: record 3.0.0, " in out and " here" in out
+    assert "torch threads: record 1, the same" in out
+
+
+def test_on_the_fake_env_and_bad_input(tmp_path, capsys):
+    run_dir = tmp_path / "fake"
+    train(LEARNING, run_dir, progress=False, env_factory=make_fake_env)
+    result = verify_run(run_dir, 3000, env_factory=make_fake_env)
+    assert result.identical and result.compared == 4
+    assert main(["verify", str(run_dir), "--env-steps", "4000"]) == 2
+    assert "reached 3000 env steps; verify at most that many" in capsys.readouterr().err
+    assert main(["verify", str(tmp_path / "nothing")]) == 2
+    assert "holds no run record" in capsys.readouterr().err
