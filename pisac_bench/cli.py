@@ -9,6 +9,7 @@ Subcommands:
     sweep        agents x tasks x seeds, locally (a process pool) or on a Ray cluster
     report       milestone scores and learning curves of run records
     verify       re-run a record from scratch and compare its evaluations bit for bit
+    doctor       check what a (GPU) run needs: torch's CUDA build and the driver, rendering, a compiler
 
 Exit status: 0 done, 1 a run failed (reason in its summary.json; verify: the rerun differs),
 2 bad input, 3 agent error.
@@ -17,6 +18,7 @@ Exit status: 0 done, 1 a run failed (reason in its summary.json; verify: the rer
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -208,6 +210,14 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0 if result.identical else 1
 
 
+def _cmd_doctor(args: argparse.Namespace) -> int:
+    from pisac_bench.doctor import checks_as_dicts, doctor_checks, format_checks
+
+    checks = doctor_checks(render=not args.no_render)
+    print(json.dumps(checks_as_dicts(checks), indent=1) if args.json else format_checks(checks))
+    return 1 if any(c.status == "fail" for c in checks) else 0
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     if args.random_episodes < 0:
         raise ValueError(f"--random-episodes must be 0 (off) or more, got {args.random_episodes}")
@@ -310,6 +320,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="how far to re-run (default: the record's checkpoint interval, e.g. 10k)",
     )
     p.set_defaults(func=_cmd_verify)
+
+    p = sub.add_parser("doctor", help="check torch/CUDA/driver, rendering and a C compiler, with fixes")
+    p.add_argument("--json", action="store_true", help="the checks as JSON")
+    p.add_argument("--no-render", action="store_true", help="skip building a pixel env")
+    p.set_defaults(func=_cmd_doctor)
 
     from pisac_bench.leaderboards.cli import add_leaderboard_parser
 

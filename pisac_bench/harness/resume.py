@@ -21,6 +21,7 @@ from pisac_bench.harness.records import RunRecord, RunRecordError
 
 __all__ = [
     "ResumeAction",
+    "check_same_device_type",
     "ResumePlan",
     "RunDirState",
     "decide_resume",
@@ -95,6 +96,25 @@ def read_run_dir(record: RunRecord, config: RunConfig) -> RunDirState:
         done_budget_env_steps=int(saved.get("config", {}).get("budget_env_steps", 0)),
         has_evals=bool(record.evals()),
         has_checkpoint=has_checkpoint(record.checkpoint_dir),
+    )
+
+
+def check_same_device_type(record: RunRecord, device: str) -> None:
+    """Refuse to continue a run on another kind of device than it trained on.
+
+    Random generators are device-specific (a CPU generator's state is 5056 bytes, a CUDA one's 16),
+    so a checkpoint's generator cannot continue on another device type, nor would its numbers.
+
+    Raises:
+        RunRecordError: the record trained on another device type than ``device``.
+    """
+    recorded = str(record.config().get("device") or "cpu") if record.exists() else None
+    if recorded is None or recorded.split(":")[0] == device.split(":")[0]:
+        return
+    raise RunRecordError(
+        f"run {record.dir} trained on {recorded}; it continues only there (its checkpoint's random "
+        f"generators are {recorded.split(':')[0]}'s): run it with --device {recorded}, or give "
+        f"--run-dir a new directory to train this seed on {device} from scratch"
     )
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from pisac_bench import seeding
 from pisac_bench.agents.device import torch_threads
+from pisac_bench.doctor import compute_info, gl_info
 from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_agent
 from pisac_bench.harness.checkpoint import LoopState
 from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
@@ -212,6 +213,8 @@ def config_record(run: Run) -> dict[str, Any]:
         "off_protocol_reasons": list(resolved.off_protocol_reasons),
         "versions": package_versions(),
         "device": built.device,
+        "compute": compute_info(built.device),
+        "render": gl_info(run.env) if resolved.obs_kind == "pixels" else {"mujoco_gl": None},
         "dtype": "bf16" if config.agent_config.get("bf16") else "fp32",
         "torch_threads": torch_threads(),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},

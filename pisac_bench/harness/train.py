@@ -10,8 +10,7 @@ Per run (units in the names):
 5. at the first episode end after every ``checkpoint_every_env_steps`` (and at the end): a
    checkpoint, from which a killed run continues exactly (CPU, fixed seed).
 
-Beside it: the resume rule (``resume``), the wiring (``run_setup``), checkpoints (``checkpoint``),
-metrics and files (``records``), progress and the wall-time limit (``progress``).
+Beside it: ``resume`` (the rule), ``run_setup`` (wiring), ``checkpoint``, ``records``, ``progress``.
 """
 
 from __future__ import annotations
@@ -40,7 +39,7 @@ from pisac_bench.harness.progress import (
     thread_change_warning,
 )
 from pisac_bench.harness.records import MetricWriter, RunRecord
-from pisac_bench.harness.resume import ResumePlan, plan_resume
+from pisac_bench.harness.resume import ResumePlan, check_same_device_type, plan_resume
 from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
 from pisac_bench.validation import positive_int
 
@@ -165,6 +164,7 @@ def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
     """Resume from the checkpoint (or set an earlier try aside), then write the config."""
     lines: list[dict[str, Any]] = []
     if plan.action in ("resume", "extend"):
+        check_same_device_type(record, run.built.device)
         run.loop = restore_run(
             record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
         )

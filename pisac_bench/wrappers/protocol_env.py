@@ -56,6 +56,25 @@ class ProtocolEnv(gym.Wrapper):
         name, keys, *rest = state
         self._base.dm_env.task.random.set_state((name, np.asarray(keys, dtype=np.uint32), *rest))
 
+    def gl_strings(self) -> dict[str, str]:
+        """The OpenGL renderer, vendor and version of the render context (it is created if need be).
+
+        Raises:
+            Exception: whatever the GL backend raises where no context can be made.
+        """
+        from OpenGL import GL
+
+        out = {}
+        with self._base.physics.contexts.gl.make_current() as ctx:
+            for key, name in (
+                ("renderer", GL.GL_RENDERER),
+                ("vendor", GL.GL_VENDOR),
+                ("version", GL.GL_VERSION),
+            ):
+                value = ctx.call(GL.glGetString, name)
+                out[key] = value.decode() if isinstance(value, bytes) else str(value)
+        return out
+
     def render_view(self, height: int, width: int) -> np.ndarray:
         """An ``(height, width, 3)`` uint8 frame of the current state from the task's camera.
 

@@ -311,3 +311,20 @@ def test_unknown_progress_mode_writes_nothing(tmp_path):
     with pytest.raises(ValueError, match="progress must be one of"):
         train(_config(), tmp_path / "run", progress="verbose")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_run_is_not_continued_on_another_device_type(tmp_path):
+    """A checkpoint's random generators belong to its device type: another one is refused, the
+    record untouched (here the record claims CUDA; on a GPU machine the same holds the other way)."""
+    run_dir = tmp_path / "run"
+    stopped = train(_config(max_wall_s=1e-3), run_dir)
+    assert stopped["status"] == "running"
+    config = json.loads((run_dir / "config.json").read_text())
+    config["device"] = "cuda:0"
+    (run_dir / "config.json").write_text(json.dumps(config))
+    files = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    with pytest.raises(
+        RunRecordError, match=r"trained on cuda:0; it continues only there.*--device cuda:0"
+    ):
+        train(_config(), run_dir)
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files
