@@ -22,6 +22,7 @@ from pisac_bench.doctor import compute_info, gl_info
 from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_agent
 from pisac_bench.harness.checkpoint import LoopState
 from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
+from pisac_bench.harness.prefetch import BatchPrefetcher
 from pisac_bench.harness.run_evals import RunEvaluator, check_video_points
 from pisac_bench.harness.schedule import EvalSchedule
 from pisac_bench.replay import ReplayBuffer, replay_for_spaces
@@ -102,6 +103,7 @@ class Run:
     evaluator: RunEvaluator
     action_rng: np.random.Generator
     loop: LoopState
+    prefetcher: BatchPrefetcher
     evals: list[dict[str, Any]] = field(default_factory=list)
 
     @property
@@ -115,8 +117,9 @@ class Run:
         return np.asarray(self.action_rng.uniform(space.low, space.high), dtype=np.float32)
 
     def close(self) -> None:
-        """Close the evaluator and the env."""
+        """Close the evaluator, the sampler thread and the env."""
         self.evaluator.close()
+        self.prefetcher.close()
         self.env.close()
 
 
@@ -186,6 +189,7 @@ def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None =
         evaluator=evaluator,
         action_rng=np.random.default_rng(train_seed + 1),
         loop=LoopState(next_checkpoint_env_steps=config.checkpoint_every_env_steps),
+        prefetcher=BatchPrefetcher(buffer, built.batch_size, built.window_agent_steps, built.device),
     )
 
 

@@ -62,15 +62,14 @@ class _Session:
     def summary(self, status: str, reason: str | None = None) -> dict[str, Any]:
         return run_summary(self.run, status, self.clock.summary_fields(), reason)
 
-    def update(self, pretrain: bool) -> None:
-        run, built = self.run, self.run.built
-        batch = run.buffer.sample(built.batch_size, built.window_agent_steps, device=built.device)
-        metrics = checked_update(built.agent, batch, pretrain=pretrain, read=False)
-        if pretrain:
-            run.loop.pretrain_updates += 1
-        else:
-            run.loop.updates += 1
-        self.metrics.add(metrics, self.run.loop.counters())
+    def updates(self, count: int, pretrain: bool) -> None:
+        """``count`` updates (or pre-training steps), each batch drawn while the previous trains."""
+        run = self.run
+        for batch in run.prefetcher.batches(count):
+            metrics = checked_update(run.built.agent, batch, pretrain=pretrain, read=False)
+            run.loop.pretrain_updates += int(pretrain)
+            run.loop.updates += int(not pretrain)
+            self.metrics.add(metrics, run.loop.counters())
 
     def evaluate(self) -> None:
         run, started = self.run, time.perf_counter()
@@ -113,11 +112,9 @@ class _Session:
         loop.env_steps += int(info["env_steps"])
         self.reporter.advance(int(info["env_steps"]))
         if loop.agent_steps == collect:
-            for _ in range(run.resolved.pretrain_updates - loop.pretrain_updates):
-                self.update(pretrain=True)
+            self.updates(run.resolved.pretrain_updates - loop.pretrain_updates, pretrain=True)
         elif loop.agent_steps > collect:
-            for _ in range(run.resolved.updates_per_agent_step):
-                self.update(pretrain=False)
+            self.updates(run.resolved.updates_per_agent_step, pretrain=False)
             self.clock.add_train_agent_step(time.perf_counter() - started)
         if run.schedule.is_eval_point(loop.env_steps):
             self.evaluate()
