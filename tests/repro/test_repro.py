@@ -7,6 +7,8 @@ protocol hash.
   of :data:`GOLDEN` must reproduce its evaluations and final-state digest exactly. A mismatch prints
   what differs and the package versions behind each side. Regenerate it (after a deliberate change,
   and say so in the changelog) with ``python -m tests.repro.test_repro --regenerate``.
+- A committed record: the first 8000 env steps of a 100k state-sac run in ``results/state-sac``
+  (``pisac-bench verify``) are reproduced bit for bit; a failure names the versions that differ.
 - The protocol hash is the one of protocol 1.0.
 """
 
@@ -142,6 +144,23 @@ def test_a_changed_seed_or_hyperparameter_is_caught(tmp_path):
         assert "returns at 6000 env steps: expected" in text
         assert f"'{name}'" in text or name in text  # the changed setting is named
         assert "versions of the expected record:" in text
+
+
+#: A committed 100k record of the measured leaderboard, made under the lock's versions.
+COMMITTED = Path(__file__).resolve().parents[2] / "results/state-sac/state-sac/cartpole-swingup/seed_3"
+
+
+def test_a_committed_100k_record_is_reproduced_on_its_first_8000_env_steps():
+    """``pisac-bench verify`` on a leaderboard record: a simulator or torch release that moves the
+    numbers fails here, naming the versions that differ from the record's."""
+    from pisac_bench.harness.verify import format_verification, verify_run
+
+    result = verify_run(COMMITTED, 8000)
+    report = format_verification(result)
+    assert result.compared == 9, report
+    assert result.identical, (
+        "the committed record was not reproduced (install requirements/cpu-lock.txt):\n" + report
+    )
 
 
 def test_protocol_hash_is_stable():
