@@ -7,7 +7,8 @@ import pytest
 import torch
 from torch import nn
 
-from pisac_bench.agents.networks import FRN, Actor, ConvEncoder, TwinCritic, frn_tlu
+from pisac_bench.agents.frn import FRN, frn_tlu
+from pisac_bench.agents.networks import Actor, ConvEncoder, TwinCritic
 
 
 def test_encoder_shapes():
@@ -73,7 +74,7 @@ def test_actor_is_unclamped_tanh_gaussian():
 
 def test_frn_module_gradients_equal_the_pure_function():
     """The hand-written backward of FRN against autograd through frn_tlu (float64 gradcheck)."""
-    from pisac_bench.agents.networks import _FRNTLUFunction
+    from pisac_bench.agents.frn import _FRNTLUFunction
 
     torch.manual_seed(0)
     x = torch.randn(2, 3, 5, 4, dtype=torch.float64, requires_grad=True)
@@ -116,7 +117,7 @@ def test_compiled_frn_kernels_match_the_eager_ones(dtype):
     """The four FRN kernels through torch.compile against their eager ops, channels_last, with a
     non-zero threshold: the TLU mask must agree (inductor does not round ``tau.to(bf16)`` inside a
     kernel, so the kernels compare against a threshold rounded beforehand)."""
-    from pisac_bench.agents.networks import _FRNTLUFunction
+    from pisac_bench.agents.frn import _FRNTLUFunction
 
     torch.manual_seed(0)
     x = torch.randn(8, 32, 13, 13).to(dtype).contiguous(memory_format=torch.channels_last)
