@@ -22,6 +22,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from pisac_bench.errors import AgentError
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
@@ -232,10 +233,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     add_run_options(p)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``pisac-bench``."""
-    parser = argparse.ArgumentParser(prog="pisac-bench", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_environment_commands(sub: Any) -> None:
+    """The subcommands tasks, env, agents and check-agent."""
     p = sub.add_parser("tasks", help="print the protocol table")
     p.set_defaults(func=_cmd_tasks)
     p = sub.add_parser("env", help="build a task's env, take random steps, print observations")
@@ -262,6 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent-steps", type=int, default=5, help="agent steps with act + update")
     p.set_defaults(func=_cmd_check_agent)
 
+
+def _add_run_commands(sub: Any) -> None:
+    """The subcommands train and sweep."""
     p = sub.add_parser("train", help="train and evaluate one run (resumes from its checkpoint)")
     p.add_argument("--agent", required=True, help="pisac, sac, state-sac, or package.module:Class")
     p.add_argument("--task", required=True, help="a benchmark task, e.g. cartpole-swingup")
@@ -299,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(p)
     p.set_defaults(func=_cmd_sweep)
 
+
+def _add_record_commands(sub: Any) -> None:
+    """The subcommands report, verify and doctor."""
     p = sub.add_parser("report", help="milestone table and learning curves of run records")
     p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
     p.add_argument(
@@ -325,6 +330,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="the checks as JSON")
     p.add_argument("--no-render", action="store_true", help="skip building a pixel env")
     p.set_defaults(func=_cmd_doctor)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``pisac-bench``."""
+    parser = argparse.ArgumentParser(prog="pisac-bench", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_environment_commands(sub)
+    _add_run_commands(sub)
+    _add_record_commands(sub)
 
     from pisac_bench.leaderboards.cli import add_leaderboard_parser
 

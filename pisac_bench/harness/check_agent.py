@@ -10,12 +10,12 @@ takes one deterministic action, and round-trips ``state_dict``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 from pisac_bench.agents.checks import AgentError, checked_act, checked_update
 from pisac_bench.agents.registry import resolve_agent_class
-from pisac_bench.harness.agent_setup import agent_obs_kind, build_agent
-from pisac_bench.harness.run_setup import EnvFactory
+from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_agent
+from pisac_bench.harness.run_setup import EnvFactory, default_env_factory
 from pisac_bench.replay import replay_for_spaces
 
 __all__ = ["CheckReport", "check_agent"]
@@ -52,10 +52,7 @@ def check_agent(
         AgentError: the agent broke the contract (what it did is in the message).
         ValueError: an unknown agent or task, options the agent refuses, an unusable device.
     """
-    if env_factory is None:
-        from pisac_bench.wrappers import make_env
-
-        env_factory = cast(EnvFactory, make_env)
+    env_factory = env_factory or default_env_factory()
     obs_kind = agent_obs_kind(resolve_agent_class(name))
     env = env_factory(task, obs=obs_kind, seed=seed)
     try:
@@ -67,37 +64,45 @@ def check_agent(
             device=device,
             agent_config=dict(agent_config or {}),
         )
-        agent, action_space = built.agent, env.action_space
-        stack = env.settings.frame_stack if obs_kind == "pixels" else None
-        capacity = random_agent_steps + agent_steps + 10
-        buffer = replay_for_spaces(
-            env.observation_space, action_space, capacity, frame_stack=stack, seed=seed
-        )
-        obs, _ = env.reset()
-        buffer.add_reset(obs)
-        action_space.seed(seed)
-        metrics: dict[str, float] = {}
-        updates = 0
-        for step in range(random_agent_steps + agent_steps):
-            if step < random_agent_steps:
-                action = action_space.sample()
-            else:
-                action = checked_act(agent, obs, explore=True, action_space=action_space)
-                batch = buffer.sample(built.batch_size, built.window_agent_steps, device=built.device)
-                metrics = dict(checked_update(agent, batch))
-                updates += 1
-            obs, reward, terminated, truncated, _ = env.step(action)
-            buffer.add_step(action, float(reward), terminated, obs)
-            if terminated or truncated:
-                obs, _ = env.reset()
-                buffer.add_reset(obs)
-        checked_act(agent, obs, explore=False, action_space=action_space)
-        try:
-            agent.load_state_dict(agent.state_dict())
-        except Exception as error:
-            raise AgentError(
-                f"state_dict round trip of {name!r} failed: {type(error).__name__}: {error}"
-            ) from error
+        updates, metrics = _drive(built, env, random_agent_steps, agent_steps, seed)
     finally:
         env.close()
     return CheckReport(name, task, built.device, random_agent_steps + agent_steps, updates, metrics)
+
+
+def _drive(
+    built: BuiltAgent, env: Any, random_agent_steps: int, agent_steps: int, seed: int
+) -> tuple[int, dict[str, float]]:
+    """Random steps into a buffer, then act + update; one deterministic act; a state round trip."""
+    agent, action_space = built.agent, env.action_space
+    stack = env.settings.frame_stack if built.obs_kind == "pixels" else None
+    capacity = random_agent_steps + agent_steps + 10
+    buffer = replay_for_spaces(
+        env.observation_space, action_space, capacity, frame_stack=stack, seed=seed
+    )
+    obs, _ = env.reset()
+    buffer.add_reset(obs)
+    action_space.seed(seed)
+    metrics: dict[str, float] = {}
+    updates = 0
+    for step in range(random_agent_steps + agent_steps):
+        if step < random_agent_steps:
+            action = action_space.sample()
+        else:
+            action = checked_act(agent, obs, explore=True, action_space=action_space)
+            batch = buffer.sample(built.batch_size, built.window_agent_steps, device=built.device)
+            metrics = dict(checked_update(agent, batch))
+            updates += 1
+        obs, reward, terminated, truncated, _ = env.step(action)
+        buffer.add_step(action, float(reward), terminated, obs)
+        if terminated or truncated:
+            obs, _ = env.reset()
+            buffer.add_reset(obs)
+    checked_act(agent, obs, explore=False, action_space=action_space)
+    try:
+        agent.load_state_dict(agent.state_dict())
+    except Exception as error:
+        raise AgentError(
+            f"state_dict round trip of {type(agent).__name__} failed: {type(error).__name__}: {error}"
+        ) from error
+    return updates, metrics

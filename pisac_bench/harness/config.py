@@ -129,6 +129,29 @@ class ResolvedRun:
     off_protocol_reasons: tuple[str, ...]
 
 
+def _check_counts(config: RunConfig) -> None:
+    """The counts and limits of ``config`` that have no protocol value."""
+    for name in ("budget_env_steps", "eval_episodes", "checkpoint_every_env_steps"):
+        positive_int(getattr(config, name), name)
+    positive_int(config.metrics_every_updates, "metrics_every_updates")
+    positive_int(config.replay_capacity, "replay_capacity")
+    if config.max_wall_s is not None and not config.max_wall_s > 0:
+        raise ValueError(f"max_wall_s must be > 0 seconds, got {config.max_wall_s!r}")
+
+
+def _pick(config: RunConfig, spec: TaskSpec | None, name: str, minimum: int, reasons: list[str]) -> int:
+    """The config's ``name``, else the task's protocol value; a differing value is a reason."""
+    value, protocol = getattr(config, name), getattr(spec, name) if spec else None
+    if value is None:
+        if protocol is None:
+            raise ValueError(f"{config.task} is not a benchmark task: give {name} explicitly")
+        return int(protocol)
+    positive_int(value, name, minimum=minimum)
+    if protocol is not None and value != protocol:
+        reasons.append(f"{name} {value} != protocol {protocol}")
+    return int(value)
+
+
 def resolve_run(
     config: RunConfig,
     obs_kind: str,
@@ -149,53 +172,26 @@ def resolve_run(
     """
     spec = TASKS.get(config.task)
     reasons = list(env_off_protocol)
-    positive_int(config.budget_env_steps, "budget_env_steps")
-    positive_int(config.eval_episodes, "eval_episodes")
-    positive_int(config.checkpoint_every_env_steps, "checkpoint_every_env_steps")
-    positive_int(config.metrics_every_updates, "metrics_every_updates")
-    positive_int(config.replay_capacity, "replay_capacity")
-    if config.max_wall_s is not None and not config.max_wall_s > 0:
-        raise ValueError(f"max_wall_s must be > 0 seconds, got {config.max_wall_s!r}")
+    _check_counts(config)
     pretrain = agent_pretrain_updates
     if config.pretrain_updates is not None:
         pretrain = positive_int(config.pretrain_updates, "pretrain_updates", minimum=0)
         if pretrain != agent_pretrain_updates:
             reasons.append(f"pretrain_updates {pretrain} != agent's {agent_pretrain_updates}")
-
-    def pick(value: int | None, protocol: int | None, name: str, allow_zero: bool) -> int:
-        if value is None:
-            if protocol is None:
-                raise ValueError(f"{config.task} is not a benchmark task: give {name} explicitly")
-            return protocol
-        positive_int(value, name, minimum=0 if allow_zero else 1)
-        if protocol is not None and value != protocol:
-            reasons.append(f"{name} {value} != protocol {protocol}")
-        return value
-
-    collect = pick(
-        config.initial_collect_agent_steps,
-        spec.initial_collect_agent_steps if spec else None,
-        "initial_collect_agent_steps",
-        True,
-    )
-    updates = pick(
-        config.updates_per_agent_step,
-        spec.updates_per_agent_step if spec else None,
-        "updates_per_agent_step",
-        True,
-    )
-    every = pick(
-        config.eval_every_env_steps,
-        spec.eval_every_env_steps if spec else None,
-        "eval_every_env_steps",
-        False,
-    )
-    if config.eval_episodes != WRAPPER_SETTINGS["eval_episodes"]:
-        reasons.append(
-            f"eval_episodes {config.eval_episodes} != protocol {WRAPPER_SETTINGS['eval_episodes']}"
+    picked = {
+        name: _pick(config, spec, name, minimum, reasons)
+        for name, minimum in (
+            ("initial_collect_agent_steps", 0),
+            ("updates_per_agent_step", 0),
+            ("eval_every_env_steps", 1),
         )
-    if config.replay_capacity != REPLAY_CAPACITY:
-        reasons.append(f"replay_capacity {config.replay_capacity} != protocol {REPLAY_CAPACITY}")
+    }
+    for name, value, protocol in (
+        ("eval_episodes", config.eval_episodes, WRAPPER_SETTINGS["eval_episodes"]),
+        ("replay_capacity", config.replay_capacity, REPLAY_CAPACITY),
+    ):
+        if value != protocol:
+            reasons.append(f"{name} {value} != protocol {protocol}")
     if config.eval_workers is None:
         cores = os.cpu_count() or 1
         workers = min(cores, config.eval_episodes) if obs_kind == "pixels" and cores > 1 else 0
@@ -206,9 +202,7 @@ def resolve_run(
         spec=spec,
         obs_kind=obs_kind,
         action_repeat=action_repeat,
-        initial_collect_agent_steps=collect,
-        updates_per_agent_step=updates,
-        eval_every_env_steps=every,
+        **picked,
         eval_workers=workers,
         pretrain_updates=pretrain,
         off_protocol_reasons=tuple(reasons),

@@ -35,6 +35,7 @@ __all__ = [
     "Run",
     "build_run",
     "config_record",
+    "default_env_factory",
     "package_versions",
     "run_summary",
 ]
@@ -135,43 +136,53 @@ def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None =
     """
     from pisac_bench.agents.registry import resolve_agent_class
 
-    if env_factory is None:
-        from pisac_bench.wrappers import make_env
-
-        env_factory = cast(EnvFactory, make_env)
+    env_factory = env_factory or default_env_factory()
     obs_kind = agent_obs_kind(resolve_agent_class(config.agent))
     train_seed = seeding.train_env_seed(config.seed)
     env = env_factory(config.task, obs=obs_kind, seed=train_seed, **config.env_overrides)
     try:
-        built = build_agent(
-            config.agent,
-            env.observation_space,
-            env.action_space,
-            seed=seeding.agent_seed(config.seed),
-            device=config.device,
-            agent_config=config.agent_config,
-        )
-        settings = env.settings
-        asked = int(built.agent.pretrain_updates(TASKS.get(config.task)))
-        resolved = resolve_run(
-            config, obs_kind, settings.off_protocol_reasons, settings.action_repeat, asked
-        )
-        schedule = EvalSchedule(
-            resolved.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
-        )
-        evaluator = RunEvaluator(
-            (config.task, obs_kind, dict(config.env_overrides)),
-            env_factory,
-            workers=resolved.eval_workers,
-            episodes=config.eval_episodes,
-            run_seed=config.seed,
-            schedule=schedule,
-            video_env_steps=check_video_points(config.video_env_steps, schedule),
-            run_dir=Path(run_dir),
-        )
+        return _assemble(config, Path(run_dir), env, env_factory, obs_kind)
     except BaseException:
         env.close()
         raise
+
+
+def default_env_factory() -> EnvFactory:
+    """:func:`pisac_bench.wrappers.make_env`, the protocol's env factory."""
+    from pisac_bench.wrappers import make_env
+
+    return cast(EnvFactory, make_env)
+
+
+def _assemble(
+    config: RunConfig, run_dir: Path, env: HarnessEnv, env_factory: EnvFactory, obs_kind: str
+) -> Run:
+    built = build_agent(
+        config.agent,
+        env.observation_space,
+        env.action_space,
+        seed=seeding.agent_seed(config.seed),
+        device=config.device,
+        agent_config=config.agent_config,
+    )
+    settings = env.settings
+    asked = int(built.agent.pretrain_updates(TASKS.get(config.task)))
+    resolved = resolve_run(
+        config, obs_kind, settings.off_protocol_reasons, settings.action_repeat, asked
+    )
+    schedule = EvalSchedule(
+        resolved.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
+    )
+    evaluator = RunEvaluator(
+        (config.task, obs_kind, dict(config.env_overrides)),
+        env_factory,
+        workers=resolved.eval_workers,
+        episodes=config.eval_episodes,
+        run_seed=config.seed,
+        schedule=schedule,
+        video_env_steps=check_video_points(config.video_env_steps, schedule),
+        run_dir=run_dir,
+    )
     buffer = replay_for_spaces(
         env.observation_space,
         env.action_space,
@@ -187,7 +198,7 @@ def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None =
         buffer=buffer,
         schedule=schedule,
         evaluator=evaluator,
-        action_rng=np.random.default_rng(train_seed + 1),
+        action_rng=np.random.default_rng(seeding.train_env_seed(config.seed) + 1),
         loop=LoopState(next_checkpoint_env_steps=config.checkpoint_every_env_steps),
         prefetcher=BatchPrefetcher(buffer, built.batch_size, built.window_agent_steps, built.device),
     )

@@ -157,6 +157,36 @@ def _run_pool(
     pool.shutdown(wait=True)
 
 
+def _run_ray(
+    plan: list[tuple[RunConfig, Path]],
+    done: Callable[[SweepResult], None],
+    progress: str,
+    address: str | None,
+    env_factory: Callable[..., Any] | None,
+) -> None:
+    """The runs as Ray tasks, each asking for its CPUs and GPU (:func:`ray_resources`)."""
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("the ray backend needs ray: pip install 'pisac-bench[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        cluster_gpus = float(ray.cluster_resources().get("GPU", 0.0))
+        pending = []
+        for config, run_dir in plan:
+            resources = ray_resources(config, cluster_gpus)
+            remote = ray.remote(num_cpus=resources["num_cpus"], num_gpus=resources["num_gpus"])(_run_one)
+            pending.append(remote.remote(config, str(run_dir), progress, env_factory))
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            done(ray.get(ready[0]))
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
 def run_sweep(
     plan: list[tuple[RunConfig, Path]],
     *,
@@ -200,27 +230,6 @@ def run_sweep(
         _run_pool(plan, workers, done, progress, env_factory)
         return results
     if backend == "ray":
-        try:
-            import ray
-        except ImportError:
-            raise ValueError("the ray backend needs ray: pip install 'pisac-bench[ray]'") from None
-        started_here = not ray.is_initialized()
-        if started_here:
-            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-        try:
-            cluster_gpus = float(ray.cluster_resources().get("GPU", 0.0))
-            pending = []
-            for config, run_dir in plan:
-                resources = ray_resources(config, cluster_gpus)
-                remote = ray.remote(num_cpus=resources["num_cpus"], num_gpus=resources["num_gpus"])(
-                    _run_one
-                )
-                pending.append(remote.remote(config, str(run_dir), progress, env_factory))
-            while pending:
-                ready, pending = ray.wait(pending, num_returns=1)
-                done(ray.get(ready[0]))
-        finally:
-            if started_here:
-                ray.shutdown()
+        _run_ray(plan, done, progress, address, env_factory)
         return results
     raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
