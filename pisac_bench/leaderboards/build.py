@@ -148,48 +148,53 @@ def measured_entries(
             if not reached:
                 continue
             reached.sort(key=lambda r: int(r[1]["config"]["seed"]))
-            scores = [
-                {"seed": int(c["config"]["seed"]), "score": float(s["milestones"][str(budget)])}
-                for _, c, s in reached
-            ]
-            first = reached[0][1]
-            entries.append(
-                scored_entry(
-                    {
-                        "name": agent_name or agent,
-                        "version": first["versions"].get("pisac-bench", ""),
-                        "source": first.get("agent_class", agent),
-                        "config": json.loads(agent_config),
-                    },
-                    task,
-                    budget,
-                    scores,
-                    {
-                        "kind": "measured",
-                        "protocol_hash": protocol_hash(),
-                        "package_version": first["versions"].get("pisac-bench", ""),
-                        "runs": [
-                            {
-                                "run_id": f"{agent}/{task}/seed_{c['config']['seed']}",
-                                "seed": int(c["config"]["seed"]),
-                                "config_sha256": hashlib.sha256(
-                                    (Path(p) / "config.json").read_bytes()
-                                ).hexdigest(),
-                                "device": str(c.get("device", "")),
-                                "dtype": str(c.get("dtype", "")),
-                                "versions": run_versions(c.get("versions", {})),
-                            }
-                            for p, c, _ in reached
-                        ],
-                    },
-                    {
-                        "episodes": int(first["resolved"]["eval_episodes"]),
-                        "deterministic": True,
-                        "action_repeat": int(first["resolved"]["action_repeat"]),
-                    },
-                )
-            )
+            entries.append(_entry(agent, agent_config, task, budget, reached, agent_name))
     return entries, refused
+
+
+def _entry(
+    agent: str,
+    agent_config: str,
+    task: str,
+    budget: int,
+    reached: list[tuple[Path, dict[str, Any], dict[str, Any]]],
+    agent_name: str | None,
+) -> dict[str, Any]:
+    """The measured entry of the runs in ``reached`` (sorted by seed) at ``budget``."""
+    scores = [
+        {"seed": int(c["config"]["seed"]), "score": float(s["milestones"][str(budget)])}
+        for _, c, s in reached
+    ]
+    first = reached[0][1]
+    runs = [
+        {
+            "run_id": f"{agent}/{task}/seed_{c['config']['seed']}",
+            "seed": int(c["config"]["seed"]),
+            "config_sha256": hashlib.sha256((Path(p) / "config.json").read_bytes()).hexdigest(),
+            "device": str(c.get("device", "")),
+            "dtype": str(c.get("dtype", "")),
+            "versions": run_versions(c.get("versions", {})),
+        }
+        for p, c, _ in reached
+    ]
+    version = first["versions"].get("pisac-bench", "")
+    return scored_entry(
+        {
+            "name": agent_name or agent,
+            "version": version,
+            "source": first.get("agent_class", agent),
+            "config": json.loads(agent_config),
+        },
+        task,
+        budget,
+        scores,
+        {"kind": "measured", "protocol_hash": protocol_hash(), "package_version": version, "runs": runs},
+        {
+            "episodes": int(first["resolved"]["eval_episodes"]),
+            "deterministic": True,
+            "action_repeat": int(first["resolved"]["action_repeat"]),
+        },
+    )
 
 
 def merge_entries(

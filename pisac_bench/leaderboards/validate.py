@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -235,6 +236,70 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= TOLERANCE * max(1.0, abs(b))
 
 
+Problem = Callable[[str, str], None]
+
+
+def _range_problems(entry: dict[str, Any], problem: Problem) -> None:
+    """Scores, the mean and the std within the task's returns."""
+    task, scores = entry["task"], entry["scores"]
+    top = max_episode_return(task)
+    bounded = [("mean", entry["mean"])] + [
+        (f"scores[{i}].score", s["score"]) for i, s in enumerate(scores or [])
+    ]
+    for field, value in bounded:
+        if not 0.0 <= value <= top:
+            problem(
+                field,
+                f"{value} is outside [0, {top:g}]: an episode of {task} returns at most {top:g} "
+                f"({WRAPPER_SETTINGS['episode_env_steps']} env steps x a reward of at most "
+                f"{MAX_REWARD_PER_ENV_STEP:g})",
+            )
+    if entry["std"] is not None and entry["std"] > top:
+        problem("std", f"{entry['std']} is larger than the largest return {top:g}")
+
+
+def _score_problems(entry: dict[str, Any], problem: Problem) -> None:
+    """Per-seed scores against ``n_seeds``, the mean and the std."""
+    scores = entry["scores"]
+    values = np.array([s["score"] for s in scores], dtype=float)
+    seeds = [s["seed"] for s in scores]
+    if entry["n_seeds"] != len(scores):
+        problem("n_seeds", f"is {entry['n_seeds']} but there are {len(scores)} per-seed scores")
+    if len(set(map(str, seeds))) != len(seeds):
+        problem("scores", f"seeds repeat: {seeds}")
+    mean = float(values.mean())
+    if not _close(entry["mean"], mean):
+        problem("mean", f"is {entry['mean']} but the per-seed scores' mean is {mean!r}")
+    if len(values) > 1:
+        std = float(values.std(ddof=1))
+        if entry["std"] is None or not _close(entry["std"], std):
+            problem("std", f"is {entry['std']} but the per-seed scores' sample std (ddof=1) is {std!r}")
+    elif entry["std"] is not None:
+        problem("std", "must be null with one seed (the sample std is undefined)")
+
+
+def _measured_problems(entry: dict[str, Any], data: dict[str, Any], problem: Problem) -> None:
+    """A measured entry: per-seed scores, the file's protocol, its runs, the protocol's evaluation."""
+    scores, provenance = entry["scores"], entry["provenance"]
+    if scores is None:
+        problem("scores", "measured entries need their per-seed scores")
+    if provenance["protocol_hash"] != data["protocol"]["hash"]:
+        problem(
+            "provenance.protocol_hash",
+            f"{provenance['protocol_hash']} is not the file's protocol {data['protocol']['hash']}: "
+            "measured entries of different protocols cannot be mixed",
+        )
+    run_seeds = sorted(r["seed"] for r in provenance["runs"])
+    if scores is not None and run_seeds != sorted(s["seed"] for s in scores):
+        problem("provenance.runs", f"run seeds {run_seeds} are not the per-seed scores' seeds")
+    evaluation = entry["evaluation"]
+    if evaluation["episodes"] != WRAPPER_SETTINGS["eval_episodes"] or not evaluation["deterministic"]:
+        problem(
+            "evaluation",
+            f"measured entries follow the protocol: {WRAPPER_SETTINGS['eval_episodes']} deterministic episodes",
+        )
+
+
 def _entry_problems(entry: dict[str, Any], at: str, data: dict[str, Any]) -> list[LeaderboardProblem]:
     problems = []
 
@@ -252,64 +317,14 @@ def _entry_problems(entry: dict[str, Any], at: str, data: dict[str, Any]) -> lis
             "budget_env_steps",
             f"{entry['budget_env_steps']} is not a milestone; budgets are {list(MILESTONES_ENV_STEPS)} env steps",
         )
-    scores, provenance = entry["scores"], entry["provenance"]
-    top = max_episode_return(task)
-    bounded = [("mean", entry["mean"])] + [
-        (f"scores[{i}].score", s["score"]) for i, s in enumerate(scores or [])
-    ]
-    for field, value in bounded:
-        if not 0.0 <= value <= top:
-            problem(
-                field,
-                f"{value} is outside [0, {top:g}]: an episode of {task} returns at most {top:g} "
-                f"({WRAPPER_SETTINGS['episode_env_steps']} env steps x a reward of at most "
-                f"{MAX_REWARD_PER_ENV_STEP:g})",
-            )
-    if entry["std"] is not None and entry["std"] > top:
-        problem("std", f"{entry['std']} is larger than the largest return {top:g}")
-    if scores is not None:
-        values = np.array([s["score"] for s in scores], dtype=float)
-        seeds = [s["seed"] for s in scores]
-        if entry["n_seeds"] != len(scores):
-            problem("n_seeds", f"is {entry['n_seeds']} but there are {len(scores)} per-seed scores")
-        if len(set(map(str, seeds))) != len(seeds):
-            problem("scores", f"seeds repeat: {seeds}")
-        mean = float(values.mean())
-        if not _close(entry["mean"], mean):
-            problem("mean", f"is {entry['mean']} but the per-seed scores' mean is {mean!r}")
-        if len(values) > 1:
-            std = float(values.std(ddof=1))
-            if entry["std"] is None or not _close(entry["std"], std):
-                problem(
-                    "std", f"is {entry['std']} but the per-seed scores' sample std (ddof=1) is {std!r}"
-                )
-        elif entry["std"] is not None:
-            problem("std", "must be null with one seed (the sample std is undefined)")
+    _range_problems(entry, problem)
+    if entry["scores"] is not None:
+        _score_problems(entry, problem)
+    provenance = entry["provenance"]
     if provenance["kind"] == "measured":
-        if scores is None:
-            problem("scores", "measured entries need their per-seed scores")
-        if provenance["protocol_hash"] != data["protocol"]["hash"]:
-            problem(
-                "provenance.protocol_hash",
-                f"{provenance['protocol_hash']} is not the file's protocol {data['protocol']['hash']}: "
-                "measured entries of different protocols cannot be mixed",
-            )
-        run_seeds = sorted(r["seed"] for r in provenance["runs"])
-        if scores is not None and run_seeds != sorted(s["seed"] for s in scores):
-            problem("provenance.runs", f"run seeds {run_seeds} are not the per-seed scores' seeds")
-        evaluation = entry["evaluation"]
-        if (
-            evaluation["episodes"] != WRAPPER_SETTINGS["eval_episodes"]
-            or not evaluation["deterministic"]
-        ):
-            problem(
-                "evaluation",
-                f"measured entries follow the protocol: {WRAPPER_SETTINGS['eval_episodes']} deterministic episodes",
-            )
-    else:
-        sources = data.get("sources", {})
-        if provenance["source"] not in sources:
-            problem("provenance.source", f"{provenance['source']!r} is not a key of $.sources")
+        _measured_problems(entry, data, problem)
+    elif provenance["source"] not in data.get("sources", {}):
+        problem("provenance.source", f"{provenance['source']!r} is not a key of $.sources")
     return problems
 
 
