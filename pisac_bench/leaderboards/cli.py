@@ -192,6 +192,72 @@ def _cmd_reference(args: argparse.Namespace) -> int:
     return 0
 
 
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
+    p.add_argument(
+        "--tasks",
+        nargs="*",
+        default=None,
+        help="tasks to aggregate over (default: the six PlaNet tasks)",
+    )
+
+
+def _with_files(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--with",
+        dest="with_files",
+        nargs="*",
+        default=None,
+        metavar="FILE",
+        help="other leaderboards to show beside it (e.g. leaderboards/reference.json)",
+    )
+
+
+def _add_reading_commands(cmds: Any) -> None:
+    """The subcommands render, aggregate, compare, export and reference."""
+    p = cmds.add_parser("render", help="Markdown table, or an HTML page with plots")
+    p.add_argument("file")
+    _with_files(p)
+    p.add_argument("--format", choices=["md", "html"], default="md")
+    p.add_argument("-o", "--output", default=None, help="output file (md: default stdout)")
+    p.add_argument("--runs", nargs="*", default=None, help="run records for learning curves (html)")
+    p.add_argument("--per-seed", action="store_true", help="md: add a table of per-seed scores")
+    _common(p)
+    p.set_defaults(func=_cmd_render)
+
+    p = cmds.add_parser("aggregate", help="IQM, mean, median, optimality gap with bootstrap CIs")
+    p.add_argument("file")
+    p.add_argument("--budget", type=_budget, default=100_000, help="100k or 500k env steps")
+    p.add_argument(
+        "--agents", nargs="*", default=None, help="agent labels (default: all with per-seed scores)"
+    )
+    _common(p)
+    p.set_defaults(func=_cmd_aggregate)
+
+    p = cmds.add_parser("compare", help="an agent against a baseline (default PI-SAC)")
+    p.add_argument("file")
+    _with_files(p)
+    p.add_argument("--agent", required=True)
+    p.add_argument("--baseline", default="PI-SAC")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
+    p.set_defaults(func=_cmd_compare)
+
+    p = cmds.add_parser("export", help="rliable score matrices, or Hugging Face model-index metadata")
+    p.add_argument("file")
+    p.add_argument("--format", choices=["rliable", "model-index"], default="rliable")
+    p.add_argument("--agent", nargs="*", default=None, help="agents (model-index: exactly one)")
+    p.add_argument("--tasks", nargs="*", default=None)
+    p.add_argument("-o", "--output", default=None)
+    p.set_defaults(func=_cmd_export)
+
+    p = cmds.add_parser("reference", help="the reference leaderboard from published data files")
+    p.add_argument(
+        "--source", required=True, help="directory with published_scores.json and the per-seed files"
+    )
+    p.add_argument("-o", "--output", required=True)
+    p.set_defaults(func=_cmd_reference)
+
+
 def add_leaderboard_parser(sub: Any) -> None:
     """Add ``leaderboard`` and its subcommands to the ``pisac-bench`` parser."""
     lb = sub.add_parser("leaderboard", help="build, validate, render and compare leaderboard files")
@@ -218,63 +284,4 @@ def add_leaderboard_parser(sub: Any) -> None:
     p.add_argument("files", nargs="+")
     p.set_defaults(func=_cmd_validate)
 
-    def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
-        p.add_argument(
-            "--tasks",
-            nargs="*",
-            default=None,
-            help="tasks to aggregate over (default: the six PlaNet tasks)",
-        )
-
-    def with_files(p: argparse.ArgumentParser) -> None:
-        p.add_argument(
-            "--with",
-            dest="with_files",
-            nargs="*",
-            default=None,
-            metavar="FILE",
-            help="other leaderboards to show beside it (e.g. leaderboards/reference.json)",
-        )
-
-    p = cmds.add_parser("render", help="Markdown table, or an HTML page with plots")
-    p.add_argument("file")
-    with_files(p)
-    p.add_argument("--format", choices=["md", "html"], default="md")
-    p.add_argument("-o", "--output", default=None, help="output file (md: default stdout)")
-    p.add_argument("--runs", nargs="*", default=None, help="run records for learning curves (html)")
-    p.add_argument("--per-seed", action="store_true", help="md: add a table of per-seed scores")
-    common(p)
-    p.set_defaults(func=_cmd_render)
-
-    p = cmds.add_parser("aggregate", help="IQM, mean, median, optimality gap with bootstrap CIs")
-    p.add_argument("file")
-    p.add_argument("--budget", type=_budget, default=100_000, help="100k or 500k env steps")
-    p.add_argument(
-        "--agents", nargs="*", default=None, help="agent labels (default: all with per-seed scores)"
-    )
-    common(p)
-    p.set_defaults(func=_cmd_aggregate)
-
-    p = cmds.add_parser("compare", help="an agent against a baseline (default PI-SAC)")
-    p.add_argument("file")
-    with_files(p)
-    p.add_argument("--agent", required=True)
-    p.add_argument("--baseline", default="PI-SAC")
-    p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
-    p.set_defaults(func=_cmd_compare)
-
-    p = cmds.add_parser("export", help="rliable score matrices, or Hugging Face model-index metadata")
-    p.add_argument("file")
-    p.add_argument("--format", choices=["rliable", "model-index"], default="rliable")
-    p.add_argument("--agent", nargs="*", default=None, help="agents (model-index: exactly one)")
-    p.add_argument("--tasks", nargs="*", default=None)
-    p.add_argument("-o", "--output", default=None)
-    p.set_defaults(func=_cmd_export)
-
-    p = cmds.add_parser("reference", help="the reference leaderboard from published data files")
-    p.add_argument(
-        "--source", required=True, help="directory with published_scores.json and the per-seed files"
-    )
-    p.add_argument("-o", "--output", required=True)
-    p.set_defaults(func=_cmd_reference)
+    _add_reading_commands(cmds)

@@ -33,6 +33,16 @@ def _split_task(task: str) -> tuple[str, str]:
     return domain, name
 
 
+def _image_hw(image_size: object) -> tuple[int, int]:
+    """``84`` -> ``(84, 84)``; ``(64, 96)`` stays; anything else is refused."""
+    if isinstance(image_size, tuple) and len(image_size) == 2:
+        return positive_int(image_size[0], "image height"), positive_int(image_size[1], "image width")
+    if isinstance(image_size, (list, tuple)):
+        raise ValueError(f"image_size must be an int or an (height, width) tuple, got {image_size!r}")
+    size = positive_int(image_size, "image_size")
+    return size, size
+
+
 def resolve_env_settings(
     task: str,
     *,
@@ -77,27 +87,16 @@ def resolve_env_settings(
         reasons.append(f"frame_stack {stack} != protocol {default_stack}")
 
     default_hw = (int(WRAPPER_SETTINGS["image_height"]), int(WRAPPER_SETTINGS["image_width"]))
-    if image_size is None:
-        hw = default_hw
-    elif isinstance(image_size, int) and not isinstance(image_size, bool):
-        hw = (positive_int(image_size, "image_size"), image_size)
-    elif isinstance(image_size, tuple) and len(image_size) == 2:
-        hw = (
-            positive_int(image_size[0], "image height"),
-            positive_int(image_size[1], "image width"),
-        )
-    else:
-        raise ValueError(f"image_size must be an int or an (height, width) tuple, got {image_size!r}")
+    hw = default_hw if image_size is None else _image_hw(image_size)
     if obs == "pixels" and hw != default_hw:
         reasons.append(f"image size {hw} != protocol {default_hw}")
 
     protocol_camera = default_camera_id(domain)
-    if camera_id is None:
-        camera = protocol_camera
-    elif isinstance(camera_id, bool) or not isinstance(camera_id, int) or camera_id < -1:
-        raise ValueError(f"camera_id must be an int >= -1 (-1 is the free camera), got {camera_id!r}")
-    else:
-        camera = camera_id
+    camera = (
+        protocol_camera
+        if camera_id is None
+        else positive_int(camera_id, "camera_id", minimum=-1)  # -1: the free camera
+    )
     if obs == "pixels" and camera != protocol_camera:
         reasons.append(f"camera {camera} != protocol {protocol_camera}")
 
