@@ -19,7 +19,7 @@ import numpy as np
 
 from pisac_bench.harness.records import SUPERSEDED_PREFIX, RunRecord
 from pisac_bench.stats import format_mean_std, mean_std
-from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
+from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS, TaskSpec
 
 __all__ = [
     "RunData",
@@ -177,6 +177,40 @@ def format_report(
     return "\n".join(lines)
 
 
+def _plot_agent(ax: Any, agent: str, members: Sequence[RunData]) -> None:
+    """An agent's mean curve over its seeds, with a mean ± std band where two or more seeds have a point."""
+    steps = sorted({e["env_steps"] for r in members for e in r.evals})
+    curves = np.array(
+        [[r.milestone(s) if r.milestone(s) is not None else np.nan for s in steps] for r in members]
+    )
+    counts = np.sum(~np.isnan(curves), axis=0)
+    mean = np.nanmean(curves, axis=0)
+    n = len(members)
+    label = f"{agent} ({n} seed{'' if n == 1 else 's'}"
+    short = np.flatnonzero(counts < n)
+    if n > 1 and short.size:  # some seeds stop earlier than others
+        label += f"; fewer from {steps[int(short[0])]:,} env steps"
+    ax.plot(steps, mean, label=label + ")")
+    if n > 1:
+        several = counts > 1  # the std needs two seeds
+        std = np.nanstd(np.where(several, curves, 0.0), axis=0, ddof=1)
+        ax.fill_between(steps, mean - std, mean + std, where=several, alpha=0.2)
+
+
+def _plot_paper_scores(ax: Any, spec: TaskSpec | None, reached: int) -> None:
+    """The paper's PI-SAC scores at 100k and 500k env steps, where the curves reach half of them."""
+    if spec and spec.paper_pisac_100k and reached >= 50_000:
+        ax.errorbar(
+            [100_000],
+            [spec.paper_pisac_100k[0]],
+            yerr=[spec.paper_pisac_100k[1]],
+            fmt="k*",
+            label="paper PI-SAC",
+        )
+        if spec.paper_pisac_500k and reached >= 250_000:
+            ax.errorbar([500_000], [spec.paper_pisac_500k[0]], yerr=[spec.paper_pisac_500k[1]], fmt="k*")
+
+
 def plot_learning_curves(
     runs: Sequence[RunData],
     out_dir: str | Path,
@@ -203,42 +237,12 @@ def plot_learning_curves(
     for task, agents in sorted(by_task.items()):
         fig, ax = plt.subplots(figsize=(6, 4))
         for agent, members in sorted(agents.items()):
-            steps = sorted({e["env_steps"] for r in members for e in r.evals})
-            curves = np.array(
-                [
-                    [r.milestone(s) if r.milestone(s) is not None else np.nan for s in steps]
-                    for r in members
-                ]
-            )
-            counts = np.sum(~np.isnan(curves), axis=0)
-            mean = np.nanmean(curves, axis=0)
-            n = len(members)
-            label = f"{agent} ({n} seed{'' if n == 1 else 's'}"
-            short = np.flatnonzero(counts < n)
-            if n > 1 and short.size:  # some seeds stop earlier than others
-                label += f"; fewer from {steps[int(short[0])]:,} env steps"
-            ax.plot(steps, mean, label=label + ")")
-            if n > 1:
-                several = counts > 1  # the std needs two seeds
-                std = np.nanstd(np.where(several, curves, 0.0), axis=0, ddof=1)
-                ax.fill_between(steps, mean - std, mean + std, where=several, alpha=0.2)
+            _plot_agent(ax, agent, members)
         reached = max(e["env_steps"] for m in agents.values() for r in m for e in r.evals)
         if random_returns is not None and random_returns.get(task):
             floor = float(np.mean(random_returns[task]))
             ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
-        spec = TASKS.get(task)
-        if spec and spec.paper_pisac_100k and reached >= 50_000:
-            ax.errorbar(
-                [100_000],
-                [spec.paper_pisac_100k[0]],
-                yerr=[spec.paper_pisac_100k[1]],
-                fmt="k*",
-                label="paper PI-SAC",
-            )
-            if spec.paper_pisac_500k and reached >= 250_000:
-                ax.errorbar(
-                    [500_000], [spec.paper_pisac_500k[0]], yerr=[spec.paper_pisac_500k[1]], fmt="k*"
-                )
+        _plot_paper_scores(ax, TASKS.get(task), reached)
         ax.set_xlabel("env steps")
         episodes = {len(e["returns"]) for m in agents.values() for r in m for e in r.evals}
         per = f"mean of {episodes.pop()} episodes" if len(episodes) == 1 else "mean over episodes"
