@@ -1,53 +1,101 @@
 #!/usr/bin/env bash
-# PI-SAC on one CUDA GPU for about 8 minutes: install, train on cartpole-swingup, report the speed.
+# PI-SAC on one CUDA GPU for about 8 minutes: install what the driver can run, check the machine,
+# train on cartpole-swingup with the fastest encoder setting, and write one JSON report.
 #
 #   scripts/gpu_check.sh [OUT_DIR]        (default OUT_DIR: $OUT, else ./gpu_check)
 #   WHEELS=DIR scripts/gpu_check.sh ...   (offline: install the package's dependencies from DIR)
+#   CHECK_ONLY=1 scripts/gpu_check.sh     (the install and `pisac-bench doctor` only, no training)
 #
-# The virtual environment (.venv-gpu) sees the system's packages, so a CUDA build of torch that is
-# already installed is used as it is; torch is installed only when none imports.
-# Writes OUT_DIR/run/ (the run record: config, evaluations, summary with training agent steps/s),
-# OUT_DIR/gpu_check.json (device, env steps reached, agent steps/s, last evaluation) and
-# OUT_DIR/train.log. The evaluation schedule is sparser than the protocol's (every 10k env steps,
-# 5 episodes) so that the 8 minutes go to training; the run is therefore marked off-protocol.
-# --max-wall-s stops it at the last episode end before 480 s, checkpointed: running the script
-# again continues the same run.
-set -euo pipefail
+# 1. The NVIDIA driver's version (nvidia-smi). None: stop, writing why.
+# 2. .venv-gpu, which sees the system's packages (a CUDA torch already installed is used as it is).
+#    An install that did not finish (no .venv-gpu/.installed) is removed and done again. torch is
+#    installed only when none imports, from the index that matches the driver: PyPI's default build
+#    (CUDA 13) needs driver 580 or newer; 525-579 get CUDA 12.6's, older ones CUDA 11.8's. Offline
+#    (WHEELS) it must already be there: the script stops with the command to run.
+# 3. `pisac-bench doctor --json`: torch against the driver, free GPU memory, the OpenGL renderer
+#    (llvmpipe means rendering on the CPU), a C compiler for compile_encoder. A failing check stops
+#    the script with its fix; without a compiler the run goes on without compile_encoder.
+# 4. The run: --max-wall-s 480 stops it at the last episode end before 8 minutes, checkpointed
+#    (running the script again continues it). Evaluations every 10k env steps of 5 episodes so that
+#    the minutes go to training: the run is off-protocol.
+# 5. OUT_DIR/gpu_check.json: driver, doctor's checks, device, CUDA and renderer from the record,
+#    env steps reached, training agent steps/s, evaluation time, the evaluations; OUT_DIR/run/ is the
+#    run record, OUT_DIR/train.log its output.
+set -uo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-${OUT:-gpu_check}}"
 mkdir -p "$out"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
+report() {  # report STATUS MESSAGE: the JSON a reader gets when the script stops early
+    printf '{"status": "%s", "message": "%s", "driver": "%s"}\n' "$1" "$2" "${driver:-}" | tee "$out/gpu_check.json"
+}
 
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
-if [ ! -x .venv-gpu/bin/python ]; then
-    python3 -m venv --system-site-packages .venv-gpu
+driver="$(nvidia-smi --query-gpu=driver_version --format=csv,noheader 2>/dev/null | head -n1)"
+if [ -z "$driver" ]; then
+    report stopped "no NVIDIA driver: nvidia-smi is missing or sees no GPU"
+    exit 1
+fi
+nvidia-smi --query-gpu=name,memory.total,memory.free,driver_version --format=csv,noheader | tee "$out/gpu.txt"
+major="${driver%%.*}"
+if [ "$major" -ge 580 ]; then index=""                                   # PyPI: CUDA 13
+elif [ "$major" -ge 525 ]; then index="https://download.pytorch.org/whl/cu126"
+else index="https://download.pytorch.org/whl/cu118"; fi
+
+if [ ! -f .venv-gpu/.installed ]; then
+    rm -rf .venv-gpu
+    python3 -m venv --system-site-packages .venv-gpu || { report stopped "python3 -m venv failed"; exit 1; }
     offline=()
     [ -n "${WHEELS:-}" ] && offline=(--no-index --find-links "$WHEELS" --no-build-isolation)
     if ! .venv-gpu/bin/python -c "import torch" 2>/dev/null; then
-        .venv-gpu/bin/pip install -q "${offline[@]}" torch    # the CUDA build PyPI serves here
+        if [ -n "${WHEELS:-}" ]; then
+            report stopped "no torch here and no network: install it first (pip install torch${index:+ --index-url $index})"
+            exit 1
+        fi
+        .venv-gpu/bin/pip install -q torch ${index:+--index-url "$index"} \
+            || { report stopped "pip install torch${index:+ --index-url $index} failed"; exit 1; }
     fi
-    .venv-gpu/bin/pip install -q "${offline[@]}" -e .
+    .venv-gpu/bin/pip install -q "${offline[@]}" -e . || { report stopped "pip install -e . failed"; exit 1; }
+    touch .venv-gpu/.installed
 fi
-.venv-gpu/bin/python -c "import torch; assert torch.cuda.is_available(), 'no CUDA device visible to torch'; print('torch', torch.__version__, torch.cuda.get_device_name(0))" | tee -a "$out/gpu.txt"
 
+.venv-gpu/bin/pisac-bench doctor --json > "$out/doctor.json"
+doctor_status=$?
+.venv-gpu/bin/pisac-bench doctor | tee "$out/doctor.txt"
+if [ "$doctor_status" -ne 0 ]; then
+    report stopped "pisac-bench doctor found a failing check: see doctor.txt for its fix"
+    exit 1
+fi
+[ -n "${CHECK_ONLY:-}" ] && { report checked "install and doctor only (CHECK_ONLY)"; exit 0; }
+
+options=(bf16=true channels_last=true compile_encoder=true)
+.venv-gpu/bin/python -c 'import json, sys
+checks = {c["name"]: c["status"] for c in json.load(open(sys.argv[1]))}
+sys.exit(checks.get("c compiler") != "ok")' "$out/doctor.json" || options=(bf16=true channels_last=true)
 .venv-gpu/bin/pisac-bench train --agent pisac --task cartpole-swingup --seed 0 --env-steps 100k \
-    --device cuda --agent-config bf16=true \
+    --device cuda --agent-config "${options[@]}" \
     --eval-every-env-steps 10000 --eval-episodes 5 --max-wall-s 480 \
-    --run-dir "$out/run" --progress off 2>&1 | tee "$out/train.log"
+    --run-dir "$out/run" --progress lines 2>&1 | tee "$out/train.log"
 
-.venv-gpu/bin/python - "$out" <<'PY'
+.venv-gpu/bin/python - "$out" "$driver" <<'PY'
 import json, sys
 from pathlib import Path
 
-out = Path(sys.argv[1])
-summary = json.loads((out / "run" / "summary.json").read_text())
-config = json.loads((out / "run" / "config.json").read_text())
-evals = json.loads((out / "run" / "evals.json").read_text())
+out, driver = Path(sys.argv[1]), sys.argv[2]
+run = out / "run"
+summary = json.loads((run / "summary.json").read_text())
+config = json.loads((run / "config.json").read_text())
+evals = json.loads((run / "evals.json").read_text())
 result = {
-    "device": config["device"],
-    "dtype": config["dtype"],
-    "versions": config["versions"],
     "status": summary["status"],
+    "reason": summary.get("reason"),
+    "driver": driver,
+    "doctor": json.loads((out / "doctor.json").read_text()),
+    "device": config["device"],
+    "compute": config.get("compute"),
+    "render": config.get("render"),
+    "dtype": config["dtype"],
+    "agent_config": config["config"]["agent_config"],
+    "versions": config["versions"],
     "env_steps": summary["env_steps"],
     "agent_steps": summary["agent_steps"],
     "updates": summary["updates"],
