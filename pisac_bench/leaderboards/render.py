@@ -212,6 +212,37 @@ def _html_table(data: dict[str, Any], budget: int) -> str:
     )
 
 
+def _plot_profiles(
+    matrices: dict[str, Any],
+    agents: list[str],
+    colors: dict[str, Any],
+    name: str,
+    out_dir: Path,
+    reps: int,
+) -> Path:
+    """Rliable's performance profiles of the agents' score matrices, as a PNG."""
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    taus = np.linspace(0.0, 1.0, 81)
+    profiles, profile_cis = rly.create_performance_profile(
+        {a: m.scores for a, m in matrices.items()}, taus, reps=min(reps, 2000)
+    )
+    fig, ax = plt.subplots(figsize=(6, 4))
+    plot_utils.plot_performance_profiles(
+        profiles, taus, performance_profile_cis=profile_cis, colors=colors, ax=ax
+    )
+    handles = [Line2D([0], [0], color=colors[a], lw=2) for a in agents]
+    ax.legend(handles, agents, loc="lower left", fontsize=7)
+    ax.set_title(f"Performance profiles at {name} env steps")
+    profile_png = out_dir / f"profiles_{name}.png"
+    fig.savefig(profile_png, bbox_inches="tight", dpi=110)
+    plt.close(fig)
+    return profile_png
+
+
 def _plot_aggregates(
     data: dict[str, Any], budget: int, tasks: Sequence[str], out_dir: Path, reps: int
 ) -> list[Path]:
@@ -219,7 +250,6 @@ def _plot_aggregates(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from rliable import library as rly
     from rliable import plot_utils
 
     entries = [
@@ -259,22 +289,7 @@ def _plot_aggregates(
     aggregate_png = out_dir / f"aggregates_{name}.png"
     fig.savefig(aggregate_png, bbox_inches="tight", dpi=110)
     plt.close(fig)
-    taus = np.linspace(0.0, 1.0, 81)
-    profiles, profile_cis = rly.create_performance_profile(
-        {a: m.scores for a, m in matrices.items()}, taus, reps=min(reps, 2000)
-    )
-    fig, ax = plt.subplots(figsize=(6, 4))
-    plot_utils.plot_performance_profiles(
-        profiles, taus, performance_profile_cis=profile_cis, colors=colors, ax=ax
-    )
-    from matplotlib.lines import Line2D
-
-    handles = [Line2D([0], [0], color=colors[a], lw=2) for a in agents]
-    ax.legend(handles, agents, loc="lower left", fontsize=7)
-    ax.set_title(f"Performance profiles at {name} env steps")
-    profile_png = out_dir / f"profiles_{name}.png"
-    fig.savefig(profile_png, bbox_inches="tight", dpi=110)
-    plt.close(fig)
+    profile_png = _plot_profiles(matrices, agents, colors, name, out_dir, reps)
     return [aggregate_png, profile_png]
 
 
@@ -283,6 +298,20 @@ def sns_palette(n: int) -> list[Any]:
     import seaborn as sns
 
     return list(sns.color_palette("colorblind", n))
+
+
+#: The page's style sheet.
+_PAGE_STYLE = """
+body { font-family: sans-serif; margin: 2em; }
+table { border-collapse: collapse; margin-bottom: 1.5em; font-size: 0.9em; }
+th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }
+th { cursor: pointer; background: #f0f0f0; }
+td:first-child, th:first-child { text-align: left; }
+th[data-order=ascending]::after { content: " \\25B2"; }
+th[data-order=descending]::after { content: " \\25BC"; }
+figure { display: inline-block; margin: 0 1em 1em 0; }
+img { max-width: 640px; }
+"""
 
 
 def render_html(
@@ -325,17 +354,7 @@ def render_html(
 <head>
 <meta charset="utf-8">
 <title>{html.escape(title)}</title>
-<style>
-body {{ font-family: sans-serif; margin: 2em; }}
-table {{ border-collapse: collapse; margin-bottom: 1.5em; font-size: 0.9em; }}
-th, td {{ border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }}
-th {{ cursor: pointer; background: #f0f0f0; }}
-td:first-child, th:first-child {{ text-align: left; }}
-th[data-order=ascending]::after {{ content: " \\25B2"; }}
-th[data-order=descending]::after {{ content: " \\25BC"; }}
-figure {{ display: inline-block; margin: 0 1em 1em 0; }}
-img {{ max-width: 640px; }}
-</style>
+<style>{_PAGE_STYLE}</style>
 </head>
 <body>
 <h1>{html.escape(title)}</h1>
