@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from pisac_bench.errors import AgentError
+from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
 
 __all__ = [
     "MetricWriter",
@@ -124,17 +125,19 @@ class RunRecord:
         return self.config_path.exists()
 
     # Reading.
-    def config(self) -> dict[str, Any]:
+    def config(self) -> ConfigRecord:
         """The saved config."""
         return read_json(self.config_path)
 
-    def evals(self) -> list[dict[str, Any]]:
+    def evals(self) -> list[EvalEntry]:
         """The evaluations so far (empty if none)."""
         return read_json(self.evals_path) if self.evals_path.exists() else []
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> RunSummary:
         """The summary (``{"status": "running"}`` if none yet)."""
-        return read_json(self.summary_path) if self.summary_path.exists() else {"status": "running"}
+        if self.summary_path.exists():
+            return read_json(self.summary_path)
+        return {"status": "running", "reason": None}
 
     def status(self) -> str:
         """``running``, ``finished`` or ``failed``."""
@@ -148,11 +151,11 @@ class RunRecord:
         return [json.loads(line) for line in lines if line.strip()]
 
     # Writing.
-    def write_config(self, config: dict[str, Any]) -> None:
+    def write_config(self, config: ConfigRecord) -> None:
         """Write ``config.json``."""
         atomic_write_json(self.config_path, config)
 
-    def write_evals(self, evals: list[dict[str, Any]]) -> None:
+    def write_evals(self, evals: list[EvalEntry]) -> None:
         """Rewrite ``evals.json``."""
         atomic_write_json(self.evals_path, evals)
 
@@ -161,7 +164,7 @@ class RunRecord:
         text = "".join(json.dumps(_finite_or_none(line)) + "\n" for line in lines)
         atomic_write_text(self.metrics_path, text)
 
-    def write_summary(self, summary: dict[str, Any]) -> None:
+    def write_summary(self, summary: RunSummary) -> None:
         """Rewrite ``summary.json`` (``status`` must be one of :data:`STATUSES`)."""
         if summary.get("status") not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {summary.get('status')!r}")
@@ -189,8 +192,9 @@ class RunRecord:
 
     def mark_failed(self, reason: str) -> None:
         """Set the status to failed with ``reason``, keeping the rest of the summary."""
-        summary = self.summary() if self.summary_path.exists() else {}
-        self.write_summary({**summary, "status": "failed", "reason": reason})
+        summary = self.summary()
+        summary["status"], summary["reason"] = "failed", reason
+        self.write_summary(summary)
 
     def write_traceback(self, text: str) -> Path:
         """Write ``traceback.txt`` (the full traceback of a failure); returns its path."""

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from pisac_bench.harness.record_types import EvalEntry
 from pisac_bench.harness.records import SUPERSEDED_PREFIX, RunRecord
 from pisac_bench.stats import format_mean_std, mean_std
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS, TaskSpec
@@ -41,7 +42,7 @@ class RunData:
     seed: int
     status: str
     reason: str | None
-    evals: list[dict[str, Any]]
+    evals: list[EvalEntry]
     off_protocol: bool
 
     def milestone(self, env_steps: int) -> float | None:

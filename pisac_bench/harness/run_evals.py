@@ -21,6 +21,7 @@ from pisac_bench.harness.evaluation import (
     evaluate_sequential,
     make_eval_env,
 )
+from pisac_bench.harness.record_types import EvalEntry
 from pisac_bench.harness.schedule import EvalSchedule
 from pisac_bench.harness.video import record_episode_video, video_path
 
@@ -81,7 +82,7 @@ class RunEvaluator:
             self._env = make_eval_env(self.env_spec, self.env_factory)
         return self._env
 
-    def evaluate(self, agent: Any, action_space: Any, loop: LoopState) -> dict[str, Any]:
+    def evaluate(self, agent: Any, action_space: Any, loop: LoopState) -> EvalEntry:
         """One evaluation at ``loop``'s counters; returns its evals.json entry.
 
         Raises:
@@ -101,7 +102,7 @@ class RunEvaluator:
         else:
             returns = evaluate_sequential(self._local_env(), policy, seeds)
         env_steps = loop.env_steps
-        entry: dict[str, Any] = {
+        entry: EvalEntry = {
             "env_steps": env_steps,
             "agent_steps": loop.agent_steps,
             "updates": loop.updates,

@@ -23,6 +23,7 @@ from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_ag
 from pisac_bench.harness.checkpoint import LoopState
 from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
 from pisac_bench.harness.prefetch import BatchPrefetcher
+from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
 from pisac_bench.harness.run_evals import RunEvaluator, check_video_points
 from pisac_bench.harness.schedule import EvalSchedule
 from pisac_bench.replay import ReplayBuffer, replay_for_spaces
@@ -105,7 +106,7 @@ class Run:
     action_rng: np.random.Generator
     loop: LoopState
     prefetcher: BatchPrefetcher
-    evals: list[dict[str, Any]] = field(default_factory=list)
+    evals: list[EvalEntry] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -204,7 +205,7 @@ def _assemble(
     )
 
 
-def config_record(run: Run) -> dict[str, Any]:
+def config_record(run: Run) -> ConfigRecord:
     """``config.json`` of a run: identity, config, resolved protocol values, versions, device."""
     resolved, config, built = run.resolved, run.config, run.built
     return {
@@ -236,9 +237,7 @@ def config_record(run: Run) -> dict[str, Any]:
     }
 
 
-def run_summary(
-    run: Run, status: str, timing: dict[str, Any], reason: str | None = None
-) -> dict[str, Any]:
+def run_summary(run: Run, status: str, timing: dict[str, Any], reason: str | None = None) -> RunSummary:
     """``summary.json`` of a run now; ``timing`` is :meth:`RunClock.summary_fields`."""
     evals, loop, config = run.evals, run.loop, run.config
     return {
@@ -255,5 +254,7 @@ def run_summary(
         "last_eval_mean_return": evals[-1]["mean_return"] if evals else None,
         "milestones": {str(e["env_steps"]): e["mean_return"] for e in evals if e["milestone"]},
         "off_protocol": bool(run.resolved.off_protocol_reasons),
-        **timing,
+        "wall_s_this_session": timing["wall_s_this_session"],
+        "train_agent_steps_per_s_this_session": timing["train_agent_steps_per_s_this_session"],
+        "eval_wall_s_this_session": timing["eval_wall_s_this_session"],
     }

@@ -38,6 +38,7 @@ from pisac_bench.harness.progress import (
     progress_mode,
     thread_change_warning,
 )
+from pisac_bench.harness.record_types import RunSummary
 from pisac_bench.harness.records import MetricWriter, RunRecord
 from pisac_bench.harness.resume import ResumePlan, check_same_device_type, plan_resume
 from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
@@ -59,7 +60,7 @@ class _Session:
         self.reporter = ProgressReporter(mode, run.name, run.config.budget_env_steps, run.loop.env_steps)
         self.saved_at_env_steps = -1
 
-    def summary(self, status: str, reason: str | None = None) -> dict[str, Any]:
+    def summary(self, status: str, reason: str | None = None) -> RunSummary:
         return run_summary(self.run, status, self.clock.summary_fields(), reason)
 
     def updates(self, count: int, pretrain: bool) -> None:
@@ -207,7 +208,7 @@ def train(
     *,
     progress: bool | str | None = None,
     env_factory: EnvFactory | None = None,
-) -> dict[str, Any]:
+) -> RunSummary:
     """Train and evaluate one run into ``run_dir``; resume it if it has a checkpoint.
 
     ``progress`` is one of :data:`PROGRESS_MODES`, or True (bar), False (off), None (auto).

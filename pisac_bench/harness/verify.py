@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.record_types import EvalEntry
 from pisac_bench.harness.records import RunRecord, RunRecordError
 from pisac_bench.harness.run_setup import EnvFactory, package_versions
 
@@ -82,7 +83,7 @@ def verification_config(record: RunRecord, env_steps: int | None) -> RunConfig:
 
 
 def _first_difference(
-    recorded: list[dict[str, Any]], rerun: list[dict[str, Any]]
+    recorded: list[EvalEntry], rerun: list[EvalEntry]
 ) -> tuple[int, dict[str, Any] | None]:
     by_steps = {e["env_steps"]: e for e in rerun}
     compared = 0

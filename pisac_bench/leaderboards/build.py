@@ -13,6 +13,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+from pisac_bench.harness.record_types import ConfigRecord, RunSummary
 from pisac_bench.harness.records import RunRecord, atomic_write_text
 from pisac_bench.harness.report import find_runs
 from pisac_bench.leaderboards.validate import (
@@ -83,7 +84,7 @@ def scored_entry(
     }
 
 
-def _refusal(config: dict[str, Any], summary: dict[str, Any]) -> str | None:
+def _refusal(config: ConfigRecord, summary: RunSummary) -> str | None:
     if summary.get("status") != "finished":
         reason = summary.get("reason")
         return f"status {summary.get('status')!r}" + (f" ({reason})" if reason else "")
@@ -108,9 +109,7 @@ def measured_entries(
     Raises :class:`BuildRefused` if a run is refused and ``skip_refused`` is false, and
     ``ValueError`` if no run record is found. ``agent_name`` renames the agent in the entries.
     """
-    groups: dict[tuple[str, str, str], list[tuple[Path, dict[str, Any], dict[str, Any]]]] = defaultdict(
-        list
-    )
+    groups: dict[tuple[str, str, str], list[tuple[Path, ConfigRecord, RunSummary]]] = defaultdict(list)
     refused: dict[str, str] = {}
     for path in find_runs(run_paths):
         record = RunRecord(path)
@@ -157,7 +156,7 @@ def _entry(
     agent_config: str,
     task: str,
     budget: int,
-    reached: list[tuple[Path, dict[str, Any], dict[str, Any]]],
+    reached: list[tuple[Path, ConfigRecord, RunSummary]],
     agent_name: str | None,
 ) -> dict[str, Any]:
     """The measured entry of the runs in ``reached`` (sorted by seed) at ``budget``."""
