@@ -133,6 +133,7 @@ class RunClock:
         self.evals = 0
         self._recent_episode_wall_s: collections.deque[float] = collections.deque(maxlen=2)
         self._episode_started = self.started
+        self._excluded_s = 0.0
 
     def elapsed_s(self) -> float:
         """Seconds since the run started in this session."""
@@ -160,11 +161,26 @@ class RunClock:
         per_eval = self.eval_wall_s / self.evals if self.evals else 0.0
         return left_agent_steps / rate + left_evals * per_eval
 
+    def exclude_from_episode(self, wall_s: float) -> None:
+        """Leave ``wall_s`` of this episode out of the estimate of the next episodes.
+
+        For pre-training, which happens once: counted in, it would make the run stop as if every
+        episode took that long.
+        """
+        self._excluded_s += wall_s
+
     def episode_ended(self) -> bool:
-        """Record an episode end; whether the run stops here for its wall-time limit."""
+        """Record an episode end; whether the run stops here for its wall-time limit.
+
+        >>> clock = RunClock(limit_s=600.0)
+        >>> clock._episode_started -= 3600.0  # an episode that took an hour...
+        >>> clock.exclude_from_episode(3590.0)  # ...of which pre-training took 3590 s
+        >>> clock.episode_ended()  # the next one is estimated at 10 s: the run goes on
+        False
+        """
         now = time.time()
-        self._recent_episode_wall_s.append(now - self._episode_started)
-        self._episode_started = now
+        self._recent_episode_wall_s.append(now - self._episode_started - self._excluded_s)
+        self._episode_started, self._excluded_s = now, 0.0
         return wall_limit_reached(now - self.started, self._recent_episode_wall_s, self.limit_s)
 
     def stop_reason(self, env_steps: int) -> str:

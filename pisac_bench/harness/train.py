@@ -114,6 +114,7 @@ class _Session:
         self.reporter.advance(int(info["env_steps"]))
         if loop.agent_steps == collect:
             self.updates(run.resolved.pretrain_updates - loop.pretrain_updates, pretrain=True)
+            self.clock.exclude_from_episode(time.perf_counter() - started)
         elif loop.agent_steps > collect:
             self.updates(run.resolved.updates_per_agent_step, pretrain=False)
             self.clock.add_train_agent_step(time.perf_counter() - started)
