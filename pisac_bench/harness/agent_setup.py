@@ -16,6 +16,7 @@ from pisac_bench.agents.contract import Agent
 from pisac_bench.agents.device import resolve_device
 from pisac_bench.agents.registry import make_agent, resolve_agent_class
 from pisac_bench.errors import AgentError
+from pisac_bench.validation import positive_int
 
 __all__ = ["BuiltAgent", "agent_obs_kind", "build_agent"]
 
@@ -26,13 +27,12 @@ def agent_obs_kind(agent_class: type) -> str:
 
 
 def _positive_int_attribute(agent: Any, name: str, default: int, minimum: int) -> int:
-    value = getattr(agent, name, default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise AgentError(
-            f"{type(agent).__module__}:{type(agent).__qualname__}.{name} must be an int >= {minimum}, "
-            f"got {value!r} (see docs/agents.md)"
-        )
-    return value
+    """The agent's ``name`` (the contract's ``default`` if it has none), checked by positive_int."""
+    where = f"{type(agent).__module__}:{type(agent).__qualname__}.{name}"
+    try:
+        return positive_int(getattr(agent, name, default), where, minimum=minimum)
+    except ValueError as error:  # the agent broke the contract, not the user's input
+        raise AgentError(f"{error} (see docs/agents.md)") from None
 
 
 @dataclass(frozen=True)
