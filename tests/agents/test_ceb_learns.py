@@ -1,7 +1,9 @@
 """CEB learns on real frames: CEB-only steps on random-policy cartpole-swingup frames.
 
-Measured (CPU, fp32, batch 64, seed 0): the I(Y;Z) bound (CatGen, nats; at most log 64 = 4.16)
-goes from about -3.0 (mean of the first 20 steps) to about +1.3 (mean of the last 20 of 150).
+Measured (CPU, fp32, batch 64, seed 0, 2026-12-16): the I(Y;Z) bound (CatGen, nats; at most
+log 64 = 4.16) goes from 0.13 (mean of the first 20 steps) to 1.76 (mean of the last 20 of 150).
+With the released BatchNorm epsilon of the heads (1e-3) it starts near 0; with PyTorch's 1e-5
+(pisac-bench 0.1) it started near -3.0.
 About 60 s on 2 cores, hence the slow marker: ``pytest -m slow tests/agents/test_ceb_learns.py``.
 """
 
@@ -41,7 +43,7 @@ def test_ceb_pretraining_raises_the_predictive_information_bound():
     start, end = np.mean(bounds[:20]), np.mean(bounds[-20:])
     log_k = np.log(BATCH)
     print(f"I(Y;Z) bound: first 20 steps {start:.3f} nats, last 20 {end:.3f} nats (log K = {log_k:.3f})")
-    assert start < -1.0
-    assert end > 0.5
-    assert end - start > 3.0
+    assert start < 0.5
+    assert end > 1.2
+    assert end - start > 1.0
     assert max(bounds) <= np.log(BATCH) + 1e-4
