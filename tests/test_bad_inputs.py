@@ -130,24 +130,22 @@ PIXEL_OPTIONS = [
 ]
 
 
+#: Each case with the agent it is given to: state SAC's options, then PI-SAC's.
+OPTION_CASES = [("state-sac", *c) for c in TRAIN_OPTIONS] + [("pisac", *c) for c in PIXEL_OPTIONS]
+
+
 @pytest.mark.parametrize(
-    ("args", "status", "says"), [c[1:] for c in TRAIN_OPTIONS], ids=[c[0] for c in TRAIN_OPTIONS]
+    ("agent", "args", "status", "says"),
+    [(c[0], *c[2:]) for c in OPTION_CASES],
+    ids=[c[1] for c in OPTION_CASES],
 )
-def test_bad_train_options_are_refused_before_anything_is_written(tmp_path, capsys, args, status, says):
-    err = _run_cli(_train(tmp_path, *args), tmp_path, capsys, status)
+def test_bad_train_options_are_refused_before_anything_is_written(
+    tmp_path, capsys, agent, args, status, says
+):
+    err = _run_cli(_train(tmp_path, *args, agent=agent), tmp_path, capsys, status)
     for text in says:
         assert text in err, err
     assert list(tmp_path.iterdir()) == [], "no run directory is created"
-
-
-@pytest.mark.parametrize(
-    ("args", "status", "says"), [c[1:] for c in PIXEL_OPTIONS], ids=[c[0] for c in PIXEL_OPTIONS]
-)
-def test_bad_pisac_options_are_refused(tmp_path, capsys, args, status, says):
-    err = _run_cli(_train(tmp_path, *args, agent="pisac"), tmp_path, capsys, status)
-    for text in says:
-        assert text in err, err
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_an_agent_whose_constructor_breaks_is_an_agent_error(tmp_path, capsys):

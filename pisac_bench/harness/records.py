@@ -20,6 +20,7 @@ import math
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -231,11 +232,14 @@ class MetricWriter:
                 ) from error
             self._tensorboard = SummaryWriter(str(tensorboard_dir))
 
-    def add(self, metrics: Any, counters: dict[str, int]) -> None:
-        """One update's metrics; a full window is flushed with ``counters`` (updates, env steps, ...)."""
+    def add(self, metrics: Any, counters: Callable[[], dict[str, int]]) -> None:
+        """One update's metrics; a full window is flushed with ``counters()`` (updates, env steps, ...).
+
+        ``counters`` is called only when a window is full, not at every update.
+        """
         self._pending.append(metrics)
         if len(self._pending) >= self.every_updates:
-            self.flush(counters)
+            self.flush(counters())
 
     def flush(self, counters: dict[str, int]) -> None:
         """Append the pending window's means as a line (nothing if none is pending).

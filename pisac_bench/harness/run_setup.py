@@ -142,7 +142,7 @@ def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None =
     train_seed = seeding.train_env_seed(config.seed)
     env = env_factory(config.task, obs=obs_kind, seed=train_seed, **config.env_overrides)
     try:
-        return _assemble(config, Path(run_dir), env, env_factory, obs_kind)
+        return _assemble(config, Path(run_dir), env, env_factory, obs_kind, train_seed)
     except BaseException:
         env.close()
         raise
@@ -156,7 +156,12 @@ def default_env_factory() -> EnvFactory:
 
 
 def _assemble(
-    config: RunConfig, run_dir: Path, env: HarnessEnv, env_factory: EnvFactory, obs_kind: str
+    config: RunConfig,
+    run_dir: Path,
+    env: HarnessEnv,
+    env_factory: EnvFactory,
+    obs_kind: str,
+    train_seed: int,
 ) -> Run:
     built = build_agent(
         config.agent,
@@ -199,7 +204,7 @@ def _assemble(
         buffer=buffer,
         schedule=schedule,
         evaluator=evaluator,
-        action_rng=np.random.default_rng(seeding.train_env_seed(config.seed) + 1),
+        action_rng=np.random.default_rng(train_seed + 1),
         loop=LoopState(next_checkpoint_env_steps=config.checkpoint_every_env_steps),
         prefetcher=BatchPrefetcher(buffer, built.batch_size, built.window_agent_steps, built.device),
     )

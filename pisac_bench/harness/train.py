@@ -70,7 +70,7 @@ class _Session:
             metrics = checked_update(run.built.agent, batch, pretrain=pretrain, read=False)
             run.loop.pretrain_updates += int(pretrain)
             run.loop.updates += int(not pretrain)
-            self.metrics.add(metrics, run.loop.counters())
+            self.metrics.add(metrics, run.loop.counters)
 
     def evaluate(self) -> None:
         run, started = self.run, time.perf_counter()
@@ -144,7 +144,7 @@ class _Session:
                 if loop.env_steps != self.saved_at_env_steps:
                     self.checkpoint()
                 return self.clock.stop_reason(loop.env_steps)
-        self.metrics.flush(self.run.loop.counters())
+        self.metrics.flush(loop.counters())
         return None
 
     def close(self) -> None:

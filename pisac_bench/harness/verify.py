@@ -64,8 +64,10 @@ def verification_config(record: RunRecord, env_steps: int | None) -> RunConfig:
         )
     config = RunConfig(**given)
     reached = int(record.summary().get("env_steps") or 0)
-    target = int(env_steps if env_steps is not None else config.checkpoint_every_env_steps)
-    target = min(target, config.budget_env_steps) if env_steps is None else target
+    if env_steps is None:  # the first checkpoint interval, within the budget
+        target = min(config.checkpoint_every_env_steps, config.budget_env_steps)
+    else:
+        target = int(env_steps)
     if not 1 <= target <= reached:
         raise RunRecordError(
             f"the record in {record.dir} reached {reached} env steps; verify at most that many "

@@ -240,20 +240,8 @@ Problem = Callable[[str, str], None]
 
 
 def _range_problems(entry: dict[str, Any], problem: Problem) -> None:
-    """Scores, the mean and the std within the task's returns."""
-    task, scores = entry["task"], entry["scores"]
-    top = max_episode_return(task)
-    bounded = [("mean", entry["mean"])] + [
-        (f"scores[{i}].score", s["score"]) for i, s in enumerate(scores or [])
-    ]
-    for field, value in bounded:
-        if not 0.0 <= value <= top:
-            problem(
-                field,
-                f"{value} is outside [0, {top:g}]: an episode of {task} returns at most {top:g} "
-                f"({WRAPPER_SETTINGS['episode_env_steps']} env steps x a reward of at most "
-                f"{MAX_REWARD_PER_ENV_STEP:g})",
-            )
+    """The std within the task's returns (the schema bounds each score and mean by [0, 1000])."""
+    top = max_episode_return(entry["task"])
     if entry["std"] is not None and entry["std"] > top:
         problem("std", f"{entry['std']} is larger than the largest return {top:g}")
 
