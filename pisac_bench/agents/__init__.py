@@ -5,6 +5,7 @@ from pisac_bench.agents.contract import Agent, Metrics
 from pisac_bench.agents.device import resolve_device
 from pisac_bench.agents.pisac import PISAC, PISACConfig
 from pisac_bench.agents.registry import agent_names, make_agent, resolve_agent_class
+from pisac_bench.agents.representation import RepresentationPISAC, RepresentationPISACConfig
 from pisac_bench.agents.sac import PixelSAC, SACConfig, StateSAC
 
 __all__ = [
@@ -14,6 +15,8 @@ __all__ = [
     "Metrics",
     "PISACConfig",
     "PixelSAC",
+    "RepresentationPISAC",
+    "RepresentationPISACConfig",
     "SACConfig",
     "StateSAC",
     "agent_names",

@@ -25,10 +25,18 @@ LAST_LAYER_INIT_SCALE = 0.01
 #: default is 1e-5). It matters: the untrained heads' outputs vary across a batch by about 6e-6, so
 #: 1e-5 would scale each z-mean dimension to std ~0.6 where the released code gives ~0.08.
 BATCH_NORM_EPS = 1e-3
+#: Running-statistics rate of a representation head's BatchNorm: the Keras default (momentum 0.99,
+#: PyTorch's convention 1 - 0.99).
+BATCH_NORM_MOMENTUM = 0.01
 
 
 class CEBHead(nn.Module):
     """``[feature (B, F), conditioning (B, K)] -> mean (B, Z)``; ``K`` may be 0.
+
+    ``forward`` normalizes with the batch's statistics (the CEB objective's training mode). With
+    ``running_stats=True`` (a Representation PI-SAC head) each ``forward`` also updates running
+    statistics, and :meth:`representation` is the mean ``z_e^det`` normalized by them: a function of
+    one observation, usable when acting.
 
     Example:
         >>> head = CEBHead(feature_dim=50, conditioning_dim=3)
@@ -42,6 +50,7 @@ class CEBHead(nn.Module):
         conditioning_dim: int,
         z_dim: int = 50,
         hidden: tuple[int, ...] = (128, 128),
+        running_stats: bool = False,
     ) -> None:
         super().__init__()
         self.conditioning_dim = conditioning_dim
@@ -49,15 +58,41 @@ class CEBHead(nn.Module):
         last: nn.Linear = self.net[-1]  # type: ignore[assignment]
         with torch.no_grad():
             last.weight.mul_(LAST_LAYER_INIT_SCALE)
-        self.norm = nn.BatchNorm1d(z_dim, eps=BATCH_NORM_EPS, track_running_stats=False)
+        self.norm = nn.BatchNorm1d(
+            z_dim, eps=BATCH_NORM_EPS, momentum=BATCH_NORM_MOMENTUM, track_running_stats=running_stats
+        )
 
-    def forward(self, features: torch.Tensor, conditioning: torch.Tensor | None) -> torch.Tensor:
-        """The mean of the unit-variance Gaussian, ``(B, Z)``, float32."""
+    def _pre_norm(self, features: torch.Tensor, conditioning: torch.Tensor | None) -> torch.Tensor:
         if self.conditioning_dim:
             if conditioning is None or conditioning.shape[-1] != self.conditioning_dim:
                 raise ValueError(f"expected conditioning of size {self.conditioning_dim}")
             features = torch.cat([features, conditioning.to(features.dtype)], dim=-1)
-        return self.norm(self.net(features).float())
+        return self.net(features).float()
+
+    def forward(self, features: torch.Tensor, conditioning: torch.Tensor | None) -> torch.Tensor:
+        """The mean of the unit-variance Gaussian, ``(B, Z)``, float32 (batch statistics)."""
+        return self.norm(self._pre_norm(features, conditioning))
+
+    def representation(self, features: torch.Tensor) -> torch.Tensor:
+        """``z_e^det`` ``(B, Z)`` float32 of features ``(B, F)``.
+
+        The mean, normalized by the running statistics (any ``B``, 1 included); the head must take
+        no conditioning.
+        """
+        norm = self.norm
+        if norm.running_mean is None or norm.running_var is None or self.conditioning_dim:
+            raise ValueError(
+                "only a head built with running_stats=True and no conditioning has a representation"
+            )
+        return nn.functional.batch_norm(
+            self._pre_norm(features, None),
+            norm.running_mean,
+            norm.running_var,
+            norm.weight,
+            norm.bias,
+            training=False,
+            eps=norm.eps,
+        )
 
 
 def _doubling_deconv(in_channels: int, out_channels: int) -> nn.ConvTranspose2d:

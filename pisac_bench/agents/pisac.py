@@ -49,10 +49,40 @@ from pisac_bench.agents.sac import SHIFT_PAD, AugmentedWindow, PixelSAC, SACConf
 from pisac_bench.replay import Batch
 from pisac_bench.tasks import TaskSpec
 
-__all__ = ["PISAC", "PISACConfig"]
+__all__ = ["CEBObjective", "PISAC", "PISACConfig"]
 
 #: Agent steps predicted: y0 is 3 agent steps after x0 (the released code's default).
 PREDICT_AGENT_STEPS = 3
+
+
+@dataclass(frozen=True)
+class CEBObjective:
+    """One CEB(X;Y) objective: its forward head ``e(z|x)`` and backward head ``b(z|y)``.
+
+    ``name`` names its metrics (``loss/NAME``, ``NAME/I_YZ_y0_nats``, ...).
+    """
+
+    name: str
+    forward_head: CEBHead
+    backward_head: CEBHead
+
+
+@dataclass(frozen=True)
+class _CEBInputs:
+    """What every objective of one CEB step reads.
+
+    x0's online features ``(B, F)`` (with their graph), the backward encoder's features of y0 and
+    y1 ``(B, F)`` (y1 None for MVSP), the actions ``(B, 3A)``, the rewards of y0 and y1 ``(B, 3)``,
+    and y0's pixels ``(B, C, H, W)``.
+    """
+
+    x0_features: torch.Tensor
+    actions: torch.Tensor
+    rewards_y0: torch.Tensor
+    rewards_y1: torch.Tensor
+    y0_pixels: torch.Tensor
+    y0_features: torch.Tensor
+    y1_features: torch.Tensor | None
 
 
 @dataclass
@@ -112,20 +142,36 @@ class PISAC(PixelSAC):
         keeps_conditioning = not cfg.mvsp or cfg.mvsp_future_rewards
         forward_cond = n * self.action_dim if cfg.action_conditioning and keeps_conditioning else 0
         backward_cond = n if cfg.backward_rewards and keeps_conditioning else 0
-        self.forward_head = CEBHead(cfg.feature_dim, forward_cond, cfg.z_dim, cfg.ceb_hidden)
-        self.backward_head = CEBHead(cfg.feature_dim, backward_cond, cfg.z_dim, cfg.ceb_hidden)
+        self._build_ceb_heads(forward_cond, backward_cond)
         self.backward_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
-        params = [
-            *self.encoder.parameters(),
-            *self.forward_head.parameters(),
-            *self.backward_head.parameters(),
-        ]
         self.decoder: Decoder | None = None
         if cfg.generative:
             channels = int(observation_space.shape[0])  # type: ignore[index]
             self.decoder = Decoder(cfg.z_dim, channels, n, int(observation_space.shape[1]))  # type: ignore[index]
+        params = list(self.encoder.parameters())
+        for objective in self.ceb_objectives():
+            params += [*objective.forward_head.parameters(), *objective.backward_head.parameters()]
+        if self.decoder is not None:
             params += list(self.decoder.parameters())
         self.ceb_opt = torch.optim.Adam(params, lr=cfg.ceb_lr)
+
+    def _ceb_head_pair(
+        self, forward_cond: int, backward_cond: int, running_stats: bool = False
+    ) -> tuple[CEBHead, CEBHead]:
+        """A forward head ``e(z|x)`` and a backward head ``b(z|y)`` of the config's sizes."""
+        cfg = self.cfg
+        return (
+            CEBHead(cfg.feature_dim, forward_cond, cfg.z_dim, cfg.ceb_hidden, running_stats),
+            CEBHead(cfg.feature_dim, backward_cond, cfg.z_dim, cfg.ceb_hidden),
+        )
+
+    def _build_ceb_heads(self, forward_cond: int, backward_cond: int) -> None:
+        """The heads of :meth:`ceb_objectives` (PI-SAC: one pair)."""
+        self.forward_head, self.backward_head = self._ceb_head_pair(forward_cond, backward_cond)
+
+    def ceb_objectives(self) -> list[CEBObjective]:
+        """The CEB objectives one CEB step trains, all on the same conv encoder (PI-SAC: one)."""
+        return [CEBObjective("ceb", self.forward_head, self.backward_head)]
 
     def _modules(self) -> dict[str, nn.Module]:
         modules = super()._modules()
@@ -150,21 +196,55 @@ class PISAC(PixelSAC):
         return 0 if task is None else task.ceb_pretrain_updates
 
     def ceb_step(self, window: AugmentedWindow, batch: Batch) -> dict[str, torch.Tensor]:
-        """One CEB gradient step on the window's x0, y0 and y1, then the EMA."""
+        """One CEB gradient step on the window's x0, y0 and y1, then the EMA.
+
+        The step minimizes the sum of every objective's loss.
+        """
         cfg, n = self.cfg, PREDICT_AGENT_STEPS
         if cfg.mvsp:
             y0_pixels = random_shift(batch.obs[:, 0], pad=SHIFT_PAD, generator=self.generator)
             y0 = self.units(y0_pixels)
         else:
             y0_pixels, y0 = window.crops[n], window.units[n]
-        a0 = batch.actions[:, :n].flatten(1)
-        r0, r1 = batch.rewards[:, :n], batch.rewards[:, 1 : n + 1]
-        forward_mean = self.forward_head(self.encode_units(self.encoder, window.units[0]), a0)
+        x0_features = self.encode_units(self.encoder, window.units[0])
         with torch.no_grad():
-            by0 = self.encode_units(self.backward_encoder, y0)
-            by1 = None if cfg.mvsp else self.encode_units(self.backward_encoder, window.units[n + 1])
-        backward_mean0 = self.backward_head(by0, r0)
-        backward_mean1 = None if by1 is None else self.backward_head(by1, r1)
+            y0_features = self.encode_units(self.backward_encoder, y0)
+            y1_features = None
+            if not cfg.mvsp:
+                y1_features = self.encode_units(self.backward_encoder, window.units[n + 1])
+        inputs = _CEBInputs(
+            x0_features=x0_features,
+            actions=batch.actions[:, :n].flatten(1),
+            rewards_y0=batch.rewards[:, :n],
+            rewards_y1=batch.rewards[:, 1 : n + 1],
+            y0_pixels=y0_pixels,
+            y0_features=y0_features,
+            y1_features=y1_features,
+        )
+        total: torch.Tensor | None = None
+        metrics: dict[str, torch.Tensor] = {}
+        for objective in self.ceb_objectives():
+            loss, terms = self._objective_loss(objective, inputs)
+            total = loss if total is None else total + loss
+            metrics[f"loss/{objective.name}"] = loss.detach()
+            metrics |= {f"{objective.name}/{key}": value for key, value in terms.items()}
+        assert total is not None
+        self.ceb_opt.zero_grad(set_to_none=True)
+        total.backward()
+        self.ceb_opt.step()
+        ema_update_(self.backward_encoder, self.encoder, cfg.tau_backward)
+        return metrics
+
+    def _objective_loss(
+        self, objective: CEBObjective, inputs: _CEBInputs
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """One objective's CEB loss (scalar, with its graph) and its detached terms."""
+        cfg = self.cfg
+        forward_mean = objective.forward_head(inputs.x0_features, inputs.actions)
+        backward_mean0 = objective.backward_head(inputs.y0_features, inputs.rewards_y0)
+        backward_mean1 = None
+        if inputs.y1_features is not None:
+            backward_mean1 = objective.backward_head(inputs.y1_features, inputs.rewards_y1)
         noise = torch.randn(forward_mean.shape, generator=self.generator, device=self.device)
         z = forward_mean + noise
         residual0 = ceb_residual(z, forward_mean, backward_mean0)
@@ -172,26 +252,22 @@ class PISAC(PixelSAC):
             residual1 = torch.zeros_like(residual0)
         else:
             residual1 = ceb_residual(z, forward_mean, backward_mean1)
-        metrics: dict[str, torch.Tensor] = {}
+        terms: dict[str, torch.Tensor] = {}
         if self.decoder is not None:
             pixels, rewards = self.decoder(z)
-            prediction_loss = generative_prediction_loss(pixels, y0_pixels.float() / 255.0, rewards, r0)
+            target = inputs.y0_pixels.float() / 255.0
+            prediction_loss = generative_prediction_loss(pixels, target, rewards, inputs.rewards_y0)
             prediction_term = -prediction_loss
-            metrics["ceb/prediction_loss_y0"] = prediction_loss.detach().mean()
+            terms["prediction_loss_y0"] = prediction_loss.detach().mean()
         else:
             prediction_term = catgen(z, backward_mean0)
-            metrics["ceb/I_YZ_y0_nats"] = prediction_term.detach().mean()
+            terms["I_YZ_y0_nats"] = prediction_term.detach().mean()
         loss = ceb_loss(residual0, prediction_term, residual1, cfg.beta, cfg.smoothing_weight)
-        self.ceb_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.ceb_opt.step()
-        ema_update_(self.backward_encoder, self.encoder, cfg.tau_backward)
-        metrics["loss/ceb"] = loss.detach()
-        metrics["ceb/I_XZ_given_Y_y0_nats"] = residual0.detach().mean()
+        terms["I_XZ_given_Y_y0_nats"] = residual0.detach().mean()
         if backward_mean1 is not None:
-            metrics["ceb/I_XZ_given_Y_y1_nats"] = residual1.detach().mean()
-            metrics["ceb/I_YZ_y1_nats"] = catgen(z.detach(), backward_mean1.detach()).mean()
-        return metrics
+            terms["I_XZ_given_Y_y1_nats"] = residual1.detach().mean()
+            terms["I_YZ_y1_nats"] = catgen(z.detach(), backward_mean1.detach()).mean()
+        return loss, terms
 
     def update(self, batch: Batch) -> Metrics:
         """The SAC step, then the CEB step on the same (augmented) batch."""

@@ -19,6 +19,10 @@ __all__ = ["REFERENCE_AGENTS", "agent_names", "make_agent", "resolve_agent_class
 
 REFERENCE_AGENTS = {
     "pisac": "pisac_bench.agents.pisac:PISAC",
+    "pisac-rep-actor": "pisac_bench.agents.representation:ActorRepresentationPISAC",
+    "pisac-rep-critic": "pisac_bench.agents.representation:CriticRepresentationPISAC",
+    "pisac-rep-both": "pisac_bench.agents.representation:RepresentationPISAC",
+    "pisac-rep-critic-grads": "pisac_bench.agents.representation:CriticGradsRepresentationPISAC",
     "sac": "pisac_bench.agents.sac:PixelSAC",
     "state-sac": "pisac_bench.agents.sac:StateSAC",
 }

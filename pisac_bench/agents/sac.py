@@ -189,7 +189,11 @@ class PixelSAC(_SACAgentBase):
         if self.cfg.channels_last:
             self.encoder = self.encoder.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
-        self.sac = SACLearner(self.cfg.feature_dim, self.action_dim, self.cfg, self.encoder.parameters())
+        self.sac = self._learner()
+
+    def _learner(self) -> SACLearner:
+        """The SAC learner on the encoder's features; the critic's gradients train the encoder."""
+        return SACLearner(self.cfg.feature_dim, self.action_dim, self.cfg, self.encoder.parameters())
 
     def _modules(self) -> dict[str, nn.Module]:
         return {"sac": self.sac, "encoder": self.encoder, "target_encoder": self.target_encoder}

@@ -72,6 +72,7 @@ class SACLearner(nn.Module):
     """Actor, twin critics, target critics and temperature, with their optimizers.
 
     ``encoder_params`` are trained by the critic optimizer too (the pixel agents' conv encoder).
+    The critics take inputs of ``critic_feature_dim`` (default ``feature_dim``, the actor's).
     """
 
     def __init__(
@@ -80,11 +81,13 @@ class SACLearner(nn.Module):
         action_dim: int,
         cfg: SACConfig,
         encoder_params: Iterable[nn.Parameter] = (),
+        critic_feature_dim: int | None = None,
     ) -> None:
         super().__init__()
         self.cfg = cfg
+        critic_dim = feature_dim if critic_feature_dim is None else critic_feature_dim
         self.actor = Actor(feature_dim, action_dim, cfg.hidden, cfg.log_std_bounds)
-        self.critic = TwinCritic(feature_dim, action_dim, cfg.hidden)
+        self.critic = TwinCritic(critic_dim, action_dim, cfg.hidden)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(cfg.init_log_alpha)))
         self.target_entropy = (
@@ -93,6 +96,10 @@ class SACLearner(nn.Module):
         self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *encoder_params], lr=cfg.lr)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+
+    def train_with_critic(self, params: Iterable[nn.Parameter]) -> None:
+        """Let the critic optimizer also train ``params`` (modules that feed the critic)."""
+        self.critic_opt.add_param_group({"params": list(params)})
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -132,12 +139,19 @@ class SACLearner(nn.Module):
         return {"loss/critic": loss.detach(), "train/q1": q1.detach().mean()}
 
     def actor_and_alpha_step(
-        self, features: torch.Tensor, generator: torch.Generator | None
+        self,
+        features: torch.Tensor,
+        generator: torch.Generator | None,
+        critic_features: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        """One actor step then one temperature step, on detached features ``(B, F)``."""
+        """One actor step then one temperature step, on detached features ``(B, F)``.
+
+        The critics judge the actor's actions on ``critic_features`` (default ``features``).
+        """
         features = features.detach()
+        critic_in = features if critic_features is None else critic_features.detach()
         action, log_prob = self.actor.sample(features, generator)
-        q1, q2 = self.critic(features, action)
+        q1, q2 = self.critic(critic_in, action)
         loss_actor = actor_loss(log_prob, q1, q2, self.alpha)
         self.actor_opt.zero_grad(set_to_none=True)
         loss_actor.backward()
