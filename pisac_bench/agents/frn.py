@@ -189,11 +189,12 @@ class _FRNTLUFunction(torch.autograd.Function):
         wide = _wide_dtype(x.dtype)
         gamma4, beta4 = gamma.detach().to(wide).view(shape), beta.detach().to(wide).view(shape)
         tau4 = tau.detach().view(shape).to(x.dtype).to(wide)  # as the output's dtype rounds it
-        if compiled:
-            inv_rms = compiled_fn(frn_inv_rms)(x, eps)
-            out = compiled_fn(frn_apply)(x, gamma4 * inv_rms, beta4, tau4)
-        else:
-            out, inv_rms = _eager_frn_forward(x, gamma4, beta4, tau4, eps)
+        with _autocast_off(x):
+            if compiled:
+                inv_rms = compiled_fn(frn_inv_rms)(x, eps)
+                out = compiled_fn(frn_apply)(x, gamma4 * inv_rms, beta4, tau4)
+            else:
+                out, inv_rms = _eager_frn_forward(x, gamma4, beta4, tau4, eps)
         ctx.save_for_backward(x, out, inv_rms, gamma, tau4)
         ctx.compiled = compiled
         return out
@@ -202,17 +203,30 @@ class _FRNTLUFunction(torch.autograd.Function):
     def backward(ctx, grad_out):  # type: ignore[override]
         x, out, inv_rms, gamma, tau4 = ctx.saved_tensors
         gamma4 = gamma.detach().to(_wide_dtype(x.dtype)).view(1, -1, 1, 1)
-        if ctx.compiled:
-            sum_gy, sum_gyx, sum_g = compiled_fn(frn_grad_sums)(grad_out, x, out, inv_rms, tau4)
-            projection = sum_gyx / (x.shape[2] * x.shape[3])
-            grad_x = compiled_fn(frn_grad_input)(grad_out, x, out, inv_rms, tau4, gamma4, projection)
-        else:
-            grad_x, sum_gy, sum_gyx, sum_g = _eager_frn_backward(grad_out, x, out, inv_rms, tau4, gamma4)
+        with _autocast_off(x):
+            if ctx.compiled:
+                sum_gy, sum_gyx, sum_g = compiled_fn(frn_grad_sums)(grad_out, x, out, inv_rms, tau4)
+                projection = sum_gyx / (x.shape[2] * x.shape[3])
+                grad_x = compiled_fn(frn_grad_input)(grad_out, x, out, inv_rms, tau4, gamma4, projection)
+            else:
+                grad_x, sum_gy, sum_gyx, sum_g = _eager_frn_backward(
+                    grad_out, x, out, inv_rms, tau4, gamma4
+                )
         dims, cast = (0, 2, 3), gamma.dtype
         grad_gamma = sum_gyx.sum(dim=dims).to(cast)
         grad_beta = sum_gy.sum(dim=dims).to(cast)
         grad_tau = (sum_g - sum_gy).sum(dim=dims).to(cast)
         return grad_x, grad_gamma, grad_beta, grad_tau, None, None
+
+
+def _autocast_off(x: torch.Tensor) -> torch.autocast:
+    """Autocast off on ``x``'s device, for the FRN kernels.
+
+    The kernels pick their dtypes themselves (statistics in float32, outputs in the input's
+    dtype); CUDA autocast's op lists would otherwise run them in float32 throughout (bf16's memory
+    traffic lost, and other numerics than on the CPU).
+    """
+    return torch.autocast(device_type=x.device.type, enabled=False)
 
 
 class FRN(nn.Module):

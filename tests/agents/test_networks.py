@@ -139,3 +139,26 @@ def test_compiled_frn_kernels_match_the_eager_ones(dtype):
     torch.testing.assert_close(gx_c.float(), gx_e.float(), **tol)
     for got, expected in zip(gp_c, gp_e, strict=True):
         torch.testing.assert_close(got, expected, rtol=1e-3, atol=1e-3)
+
+
+def test_frn_kernels_run_outside_autocast_and_keep_bf16(monkeypatch):
+    """Under bf16 autocast the FRN kernels see autocast off (CUDA's op lists would otherwise run them
+    in float32) and return bf16 for a bf16 input, forward and backward."""
+    import pisac_bench.agents.frn as frn_module
+
+    seen = []
+    for name in ("_eager_frn_forward", "_eager_frn_backward"):
+        kernel = getattr(frn_module, name)
+
+        def spy(*args, _kernel=kernel, _name=name):
+            seen.append((_name, torch.is_autocast_enabled("cpu")))
+            return _kernel(*args)
+
+        monkeypatch.setattr(frn_module, name, spy)
+    layer = frn_module.FRN(4)
+    x = torch.randn(3, 4, 6, 6, dtype=torch.bfloat16, requires_grad=True)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = layer(x)
+        out.float().sum().backward()  # a backward inside autocast too
+    assert out.dtype == torch.bfloat16 and x.grad.dtype == torch.bfloat16
+    assert seen == [("_eager_frn_forward", False), ("_eager_frn_backward", False)]
