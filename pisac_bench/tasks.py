@@ -16,6 +16,8 @@ import json
 from dataclasses import dataclass
 
 __all__ = [
+    "DEFAULT_PROTOCOL",
+    "PROTOCOLS",
     "PROTOCOL_VERSION",
     "TASKS",
     "WRAPPER_SETTINGS",
@@ -25,6 +27,8 @@ __all__ = [
     "get_task",
     "max_episode_return",
     "protocol_hash",
+    "protocol_record",
+    "task_table",
 ]
 
 #: Bump when anything that changes scores changes (the table, the wrapper settings, evaluation).
@@ -171,16 +175,70 @@ def get_task(name: str) -> TaskSpec:
         ) from None
 
 
-def protocol_hash() -> str:
-    """A stable hash (sha256 hex, 16 chars) of the task table, wrapper settings and milestones.
+#: The protocol of the paper's main results (Table 1), which every leaderboard follows by default.
+DEFAULT_PROTOCOL = "pisac"
 
-    It depends only on the values above, never on dict order or Python version.
+#: Protocol variants: the table settings each one replaces on every task. ``representation`` is the
+#: setting of the paper's Representation PI-SAC runs (its appendix), chosen there to be comparable
+#: with Dreamer: action repeat 2, 1000 initial collection agent steps and no CEB pre-training on
+#: every task, with no per-task changes. A variant has no published PI-SAC scores of Table 1.
+PROTOCOLS: dict[str, dict[str, int]] = {
+    DEFAULT_PROTOCOL: {},
+    "representation": {
+        "action_repeat": 2,
+        "initial_collect_agent_steps": 1000,
+        "ceb_pretrain_updates": 0,
+    },
+}
+
+
+def task_table(protocol: str = DEFAULT_PROTOCOL) -> dict[str, TaskSpec]:
+    """The task table of a protocol: :data:`TASKS` with the variant's settings.
+
+    Raises:
+        ValueError: an unknown protocol; the message names the known ones.
+
+    Example:
+        >>> task_table("representation")["cheetah-run"].action_repeat
+        2
+        >>> task_table()["cheetah-run"].action_repeat
+        4
     """
-    payload = {
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r}; the protocols are: {', '.join(PROTOCOLS)}")
+    changes = PROTOCOLS[protocol]
+    if not changes:
+        return TASKS
+    return {
+        name: dataclasses.replace(spec, **changes, paper_pisac_100k=None, paper_pisac_500k=None)  # type: ignore[arg-type]
+        for name, spec in TASKS.items()
+    }
+
+
+def protocol_hash(protocol: str = DEFAULT_PROTOCOL) -> str:
+    """A stable hash (sha256 hex, 16 chars) of a protocol's task table, wrapper settings and milestones.
+
+    It depends only on the values above, never on dict order or Python version; a variant's hash
+    also covers its name.
+    """
+    payload: dict[str, object] = {
         "version": PROTOCOL_VERSION,
-        "tasks": {name: dataclasses.asdict(spec) for name, spec in sorted(TASKS.items())},
+        "tasks": {name: dataclasses.asdict(spec) for name, spec in sorted(task_table(protocol).items())},
         "wrapper": dict(sorted(WRAPPER_SETTINGS.items())),
         "milestones_env_steps": list(MILESTONES_ENV_STEPS),
     }
+    if protocol != DEFAULT_PROTOCOL:
+        payload["variant"] = protocol
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def protocol_record(protocol: str) -> dict[str, str]:
+    """A record's ``protocol``: version and hash, and the variant's name unless it is the default.
+
+    Example:
+        >>> protocol_record("pisac")
+        {'version': '1.0', 'hash': 'ede7c2a2d8c6c668'}
+    """
+    record = {"version": PROTOCOL_VERSION, "hash": protocol_hash(protocol)}
+    return record if protocol == DEFAULT_PROTOCOL else {**record, "name": protocol}

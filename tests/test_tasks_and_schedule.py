@@ -88,3 +88,46 @@ def test_bad_schedules():
         EvalSchedule(1000, 100_002, 4)
     with pytest.raises(ValueError, match=">= 1"):
         EvalSchedule(0, 100_000, 4)
+
+
+def test_the_representation_protocol_changes_three_settings_on_every_task():
+    from pisac_bench.tasks import task_table
+
+    table = task_table("representation")
+    assert list(table) == list(TASKS)
+    for name, spec in table.items():
+        main = TASKS[name]
+        assert (spec.action_repeat, spec.initial_collect_agent_steps, spec.ceb_pretrain_updates) == (
+            2,
+            1000,
+            0,
+        )
+        assert spec.updates_per_agent_step == main.updates_per_agent_step
+        assert spec.eval_every_env_steps == main.eval_every_env_steps
+        assert spec.paper_pisac_100k is None and spec.paper_pisac_500k is None
+    assert protocol_hash("representation") != protocol_hash()
+    with pytest.raises(
+        ValueError, match="unknown protocol 'dreamer'; the protocols are: pisac, representation"
+    ):
+        task_table("dreamer")
+
+
+def test_env_settings_of_the_representation_protocol():
+    from pisac_bench.wrappers import resolve_env_settings
+
+    settings = resolve_env_settings("cheetah-run", protocol="representation")
+    assert (
+        settings.action_repeat == 2
+        and settings.off_protocol_reasons == ()
+        and settings.protocol == "representation"
+    )
+    assert resolve_env_settings(
+        "cheetah-run", protocol="representation", action_repeat=4
+    ).off_protocol_reasons == ("action_repeat 4 != protocol 2",)
+    # The variant's action repeat holds for tasks outside the table too (still off-protocol there).
+    other = resolve_env_settings("cartpole-balance", protocol="representation")
+    assert other.action_repeat == 2 and other.off_protocol_reasons == (
+        "task cartpole-balance is not a benchmark task",
+    )
+    with pytest.raises(ValueError, match="pass action_repeat=N explicitly"):
+        resolve_env_settings("cartpole-balance")

@@ -12,7 +12,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from pisac_bench.tasks import TASKS, WRAPPER_SETTINGS, TaskSpec
+from pisac_bench.tasks import DEFAULT_PROTOCOL, PROTOCOLS, WRAPPER_SETTINGS, TaskSpec, task_table
 from pisac_bench.validation import positive_int
 
 __all__ = ["ResolvedRun", "RunConfig", "parse_env_steps", "resolve_run"]
@@ -54,6 +54,9 @@ NOT_IDENTITY = (
     "torch_threads",
     "max_wall_s",
 )
+#: Identity fields added after the first records: left out of the identity at these defaults, so
+#: the records made before them keep theirs.
+IDENTITY_DEFAULTS: dict[str, Any] = {"protocol": DEFAULT_PROTOCOL, "init_representation": None}
 
 
 @dataclass
@@ -74,6 +77,13 @@ class RunConfig:
     """Options of the agent's constructor, e.g. bf16=true batch_size=128 (JSON values)."""
     env_overrides: dict[str, Any] = field(default_factory=dict)
     """make_env overrides, e.g. action_repeat=2 (also frame_stack, image_size, camera_id): off-protocol."""
+    protocol: str = DEFAULT_PROTOCOL
+    """The protocol: pisac (the paper's main results) or representation (its Representation PI-SAC
+    runs: action repeat 2, 1000 initial collection agent steps and no CEB pre-training on every
+    task). Runs of different protocols never share a leaderboard."""
+    init_representation: str | None = None
+    """Task transfer: a run directory of a Representation PI-SAC agent whose conv encoder and z_e^det
+    heads this run loads and keeps frozen (the agent must be a pisac-rep-* one)."""
     initial_collect_agent_steps: int | None = None
     """Random-policy agent steps before training (protocol: the task's)."""
     updates_per_agent_step: int | None = None
@@ -110,6 +120,9 @@ class RunConfig:
         data = dataclasses.asdict(self)
         for key in NOT_IDENTITY:
             data.pop(key)
+        for key, default in IDENTITY_DEFAULTS.items():
+            if data[key] == default:
+                data.pop(key)
         return data
 
 
@@ -140,8 +153,12 @@ def _check_counts(config: RunConfig) -> None:
 
 
 def _pick(config: RunConfig, spec: TaskSpec | None, name: str, minimum: int, reasons: list[str]) -> int:
-    """The config's ``name``, else the task's protocol value; a differing value is a reason."""
-    value, protocol = getattr(config, name), getattr(spec, name) if spec else None
+    """The config's ``name``, else the task's protocol value; a differing value is a reason.
+
+    A protocol variant's setting holds for tasks outside the table too.
+    """
+    value = getattr(config, name)
+    protocol = getattr(spec, name) if spec else PROTOCOLS[config.protocol].get(name)
     if value is None:
         if protocol is None:
             raise ValueError(f"{config.task} is not a benchmark task: give {name} explicitly")
@@ -170,7 +187,7 @@ def resolve_run(
         >>> run.pretrain_updates, run.off_protocol_reasons
         (3, ("pretrain_updates 3 != agent's 5000",))
     """
-    spec = TASKS.get(config.task)
+    spec = task_table(config.protocol).get(config.task)
     reasons = list(env_off_protocol)
     _check_counts(config)
     pretrain = agent_pretrain_updates

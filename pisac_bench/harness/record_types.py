@@ -79,6 +79,8 @@ class ConfigRecord(TypedDict, total=False):
     dtype: str
     torch_threads: int
     machine: dict[str, str]
+    init_representation: dict[str, Any]
+    """The source of a frozen representation (task transfer), when the run started from one."""
 
 
 #: One line of ``metrics.jsonl``: the counters, then the mean of each metric over its window.

@@ -26,8 +26,9 @@ from pisac_bench.harness.prefetch import BatchPrefetcher
 from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
 from pisac_bench.harness.run_evals import RunEvaluator, check_video_points
 from pisac_bench.harness.schedule import EvalSchedule
+from pisac_bench.harness.transfer import check_target, frozen_agent_config
 from pisac_bench.replay import ReplayBuffer, replay_for_spaces
-from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
+from pisac_bench.tasks import DEFAULT_PROTOCOL, protocol_record, task_table
 from pisac_bench.wrappers.settings import EnvSettings
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "build_run",
     "config_record",
     "default_env_factory",
+    "env_kwargs",
     "package_versions",
     "run_summary",
 ]
@@ -107,6 +109,8 @@ class Run:
     loop: LoopState
     prefetcher: BatchPrefetcher
     evals: list[EvalEntry] = field(default_factory=list)
+    transfer: dict[str, Any] | None = None
+    """The source of a frozen representation (``--init-representation``), once loaded."""
 
     @property
     def name(self) -> str:
@@ -140,12 +144,21 @@ def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None =
     env_factory = env_factory or default_env_factory()
     obs_kind = agent_obs_kind(resolve_agent_class(config.agent))
     train_seed = seeding.train_env_seed(config.seed)
-    env = env_factory(config.task, obs=obs_kind, seed=train_seed, **config.env_overrides)
+    env = env_factory(config.task, obs=obs_kind, seed=train_seed, **env_kwargs(config))
     try:
         return _assemble(config, Path(run_dir), env, env_factory, obs_kind, train_seed)
     except BaseException:
         env.close()
         raise
+
+
+def env_kwargs(config: RunConfig) -> dict[str, Any]:
+    """The env factory's keyword arguments of a run: its overrides, and a protocol variant.
+
+    The default protocol is not passed, so factories that predate variants keep working.
+    """
+    variant = {} if config.protocol == DEFAULT_PROTOCOL else {"protocol": config.protocol}
+    return {**config.env_overrides, **variant}
 
 
 def default_env_factory() -> EnvFactory:
@@ -163,16 +176,17 @@ def _assemble(
     obs_kind: str,
     train_seed: int,
 ) -> Run:
+    check_target(config)
     built = build_agent(
         config.agent,
         env.observation_space,
         env.action_space,
         seed=seeding.agent_seed(config.seed),
         device=config.device,
-        agent_config=config.agent_config,
+        agent_config=frozen_agent_config(config),
     )
     settings = env.settings
-    asked = int(built.agent.pretrain_updates(TASKS.get(config.task)))
+    asked = int(built.agent.pretrain_updates(task_table(config.protocol).get(config.task)))
     resolved = resolve_run(
         config, obs_kind, settings.off_protocol_reasons, settings.action_repeat, asked
     )
@@ -180,7 +194,7 @@ def _assemble(
         resolved.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
     )
     evaluator = RunEvaluator(
-        (config.task, obs_kind, dict(config.env_overrides)),
+        (config.task, obs_kind, env_kwargs(config)),
         env_factory,
         workers=resolved.eval_workers,
         episodes=config.eval_episodes,
@@ -213,7 +227,7 @@ def _assemble(
 def config_record(run: Run) -> ConfigRecord:
     """``config.json`` of a run: identity, config, resolved protocol values, versions, device."""
     resolved, config, built = run.resolved, run.config, run.built
-    return {
+    record: ConfigRecord = {
         "identity": config.identity(),
         "config": dataclasses.asdict(config),
         "resolved": {
@@ -230,7 +244,7 @@ def config_record(run: Run) -> ConfigRecord:
             "milestones_env_steps": list(run.schedule.milestones_env_steps()),
         },
         "agent_class": built.agent_class,
-        "protocol": {"version": PROTOCOL_VERSION, "hash": protocol_hash()},
+        "protocol": protocol_record(config.protocol),
         "off_protocol_reasons": list(resolved.off_protocol_reasons),
         "versions": package_versions(),
         "device": built.device,
@@ -240,6 +254,9 @@ def config_record(run: Run) -> ConfigRecord:
         "torch_threads": torch_threads(),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
     }
+    if run.transfer is not None:
+        record["init_representation"] = run.transfer
+    return record
 
 
 def run_summary(run: Run, status: str, timing: dict[str, Any], reason: str | None = None) -> RunSummary:

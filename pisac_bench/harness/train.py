@@ -42,6 +42,7 @@ from pisac_bench.harness.record_types import RunSummary
 from pisac_bench.harness.records import MetricWriter, RunRecord
 from pisac_bench.harness.resume import ResumePlan, check_same_device_type, plan_resume
 from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
+from pisac_bench.harness.transfer import load_source_representation
 from pisac_bench.validation import positive_int
 
 __all__ = ["PROGRESS_MODES", "TrainingFailed", "progress_line", "train"]
@@ -160,8 +161,17 @@ class _Session:
 
 
 def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
-    """Resume from the checkpoint (or set an earlier try aside), then write the config."""
+    """Resume from the checkpoint (or set an earlier try aside), then write the config.
+
+    A fresh run with a source representation loads it first (refused before any file is written);
+    a resumed one keeps its own checkpoint's weights and its record of the source.
+    """
     lines: list[dict[str, Any]] = []
+    if run.config.init_representation is not None:
+        if plan.action in ("resume", "extend"):
+            run.transfer = record.config().get("init_representation")
+        else:
+            run.transfer = load_source_representation(run.config, run.built.agent)
     if plan.action in ("resume", "extend"):
         check_same_device_type(record, run.built.device)
         run.loop = restore_run(

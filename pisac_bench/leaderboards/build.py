@@ -25,11 +25,12 @@ from pisac_bench.leaderboards.validate import (
 )
 from pisac_bench.leaderboards.versions import run_versions
 from pisac_bench.stats import mean_std
-from pisac_bench.tasks import MILESTONES_ENV_STEPS, PROTOCOL_VERSION, protocol_hash
+from pisac_bench.tasks import DEFAULT_PROTOCOL, MILESTONES_ENV_STEPS, protocol_hash, protocol_record
 
 __all__ = [
     "BuildRefused",
     "empty_leaderboard",
+    "file_protocol",
     "measured_entries",
     "merge_entries",
     "scored_entry",
@@ -49,12 +50,17 @@ class BuildRefused(ValueError):
         )
 
 
-def empty_leaderboard(description: str = "") -> dict[str, Any]:
-    """A leaderboard with no entries, of this package's protocol."""
+def file_protocol(data: dict[str, Any]) -> str:
+    """The protocol a leaderboard's entries follow: its ``protocol.name``, by default ``pisac``."""
+    return str(data["protocol"].get("name", DEFAULT_PROTOCOL))
+
+
+def empty_leaderboard(description: str = "", protocol: str = DEFAULT_PROTOCOL) -> dict[str, Any]:
+    """A leaderboard with no entries, of this package's ``protocol`` (a variant is named in it)."""
     return {
         "schema_version": SCHEMA_VERSION,
         "benchmark": "pisac-bench",
-        "protocol": {"version": PROTOCOL_VERSION, "hash": protocol_hash()},
+        "protocol": protocol_record(protocol),
         "description": description,
         "sources": {},
         "entries": [],
@@ -84,30 +90,53 @@ def scored_entry(
     }
 
 
-def _refusal(config: ConfigRecord, summary: RunSummary) -> str | None:
+def _refusal(config: ConfigRecord, summary: RunSummary, protocol: str) -> str | None:
     if summary.get("status") != "finished":
         reason = summary.get("reason")
         return f"status {summary.get('status')!r}" + (f" ({reason})" if reason else "")
     if config.get("off_protocol_reasons"):
         return "off-protocol: " + "; ".join(config["off_protocol_reasons"])
-    protocol = config.get("protocol", {})
-    if protocol.get("hash") != protocol_hash():
+    ran = config.get("protocol", {})
+    wanted = protocol_record(protocol)
+    if ran.get("hash") != wanted["hash"]:
+        name = ran.get("name", DEFAULT_PROTOCOL)
+        hint = f"; build its own leaderboard with --protocol {name}" if name != protocol else ""
         return (
-            f"protocol {protocol.get('version')} hash {protocol.get('hash')} is not this package's "
-            f"{PROTOCOL_VERSION} hash {protocol_hash()}"
+            f"protocol {name} {ran.get('version')} (hash {ran.get('hash')}) is not this "
+            f"leaderboard's {protocol} {wanted['version']} (hash {wanted['hash']}){hint}"
         )
     if not summary.get("milestones"):
         return f"reached no milestone ({summary.get('env_steps')} env steps; milestones {list(MILESTONES_ENV_STEPS)})"
     return None
 
 
+def _row_key(config: ConfigRecord) -> tuple[str, str, str]:
+    """A run's leaderboard row: its agent, its options (JSON) and its task.
+
+    A transfer run's options include what its row depends on of its source: the source's agent,
+    task, options and the frozen parts (not its seed or run directory, which are per run).
+    """
+    cfg = config["config"]
+    options = dict(cfg.get("agent_config", {}))
+    source = config.get("init_representation")
+    if source is not None:
+        keys = ("agent", "task", "agent_config", "frozen")
+        options["init_representation"] = {key: source[key] for key in keys}
+    return cfg["agent"], json.dumps(options, sort_keys=True), cfg["task"]
+
+
 def measured_entries(
-    run_paths: list[str | Path], *, skip_refused: bool = False, agent_name: str | None = None
+    run_paths: list[str | Path],
+    *,
+    skip_refused: bool = False,
+    agent_name: str | None = None,
+    protocol: str = DEFAULT_PROTOCOL,
 ) -> tuple[list[dict[str, Any]], dict[str, str]]:
     """Entries from the run records under ``run_paths``, and the refused runs with their reasons.
 
     Raises :class:`BuildRefused` if a run is refused and ``skip_refused`` is false, and
-    ``ValueError`` if no run record is found. ``agent_name`` renames the agent in the entries.
+    ``ValueError`` if no run record is found. ``agent_name`` renames the agent in the entries;
+    runs of another ``protocol`` than the one given are refused.
     """
     groups: dict[tuple[str, str, str], list[tuple[Path, ConfigRecord, RunSummary]]] = defaultdict(list)
     refused: dict[str, str] = {}
@@ -118,13 +147,11 @@ def measured_entries(
         except Exception as error:  # an unreadable record is refused, never half-read
             refused[str(path)] = f"unreadable run record: {error}"
             continue
-        reason = _refusal(config, summary)
+        reason = _refusal(config, summary, protocol)
         if reason:
             refused[str(path)] = reason
             continue
-        cfg = config["config"]
-        key = (cfg["agent"], json.dumps(cfg.get("agent_config", {}), sort_keys=True), cfg["task"])
-        groups[key].append((path, config, summary))
+        groups[_row_key(config)].append((path, config, summary))
     if refused and not skip_refused:
         raise BuildRefused(refused)
     options: dict[tuple[str, str], list[str]] = defaultdict(list)
@@ -147,7 +174,7 @@ def measured_entries(
             if not reached:
                 continue
             reached.sort(key=lambda r: int(r[1]["config"]["seed"]))
-            entries.append(_entry(agent, agent_config, task, budget, reached, agent_name))
+            entries.append(_entry(agent, agent_config, task, budget, reached, agent_name, protocol))
     return entries, refused
 
 
@@ -158,6 +185,7 @@ def _entry(
     budget: int,
     reached: list[tuple[Path, ConfigRecord, RunSummary]],
     agent_name: str | None,
+    protocol: str,
 ) -> dict[str, Any]:
     """The measured entry of the runs in ``reached`` (sorted by seed) at ``budget``."""
     scores = [
@@ -173,27 +201,45 @@ def _entry(
             "device": str(c.get("device", "")),
             "dtype": str(c.get("dtype", "")),
             "versions": run_versions(c.get("versions", {})),
+            **_source_run(c),
         }
         for p, c, _ in reached
     ]
     version = first["versions"].get("pisac-bench", "")
+    options = json.loads(agent_config)
+    source = options.pop("init_representation", None)
     return scored_entry(
         {
             "name": agent_name or agent,
             "version": version,
             "source": first.get("agent_class", agent),
-            "config": json.loads(agent_config),
+            "config": options,
+            **({"init_representation": source} if source is not None else {}),
         },
         task,
         budget,
         scores,
-        {"kind": "measured", "protocol_hash": protocol_hash(), "package_version": version, "runs": runs},
+        {
+            "kind": "measured",
+            "protocol_hash": protocol_hash(protocol),
+            "package_version": version,
+            "runs": runs,
+        },
         {
             "episodes": int(first["resolved"]["eval_episodes"]),
             "deterministic": True,
             "action_repeat": int(first["resolved"]["action_repeat"]),
         },
     )
+
+
+def _source_run(config: ConfigRecord) -> dict[str, Any]:
+    """A transfer run's ``init_representation`` in its entry: which source run, and its state."""
+    source = config.get("init_representation")
+    if source is None:
+        return {}
+    keys = ("run_dir", "seed", "env_steps", "agent_state_sha256")
+    return {"init_representation": {key: source[key] for key in keys}}
 
 
 def merge_entries(
@@ -204,14 +250,26 @@ def merge_entries(
     With ``replace``, a new entry takes the place of the old one with the same key instead.
     """
     problems = []
-    if data["protocol"]["hash"] != protocol_hash():
+    wanted = protocol_record(file_protocol(data))
+    if data["protocol"]["hash"] != wanted["hash"]:
         problems.append(
             LeaderboardProblem(
                 "$.protocol.hash",
-                f"the file's protocol {data['protocol']['version']} ({data['protocol']['hash']}) is "
-                f"not this package's {PROTOCOL_VERSION} ({protocol_hash()}): protocols cannot be mixed",
+                f"the file's protocol {file_protocol(data)} {data['protocol']['version']} "
+                f"({data['protocol']['hash']}) is not this package's {wanted['version']} "
+                f"({wanted['hash']}): protocols cannot be mixed",
             )
         )
+    for i, entry in enumerate(entries):
+        given = entry["provenance"].get("protocol_hash")
+        if entry["provenance"]["kind"] == "measured" and given != data["protocol"]["hash"]:
+            problems.append(
+                LeaderboardProblem(
+                    f"new entry {i}",
+                    f"protocol hash {given} is not the file's {data['protocol']['hash']} "
+                    f"({file_protocol(data)}): build it into a leaderboard of its own protocol",
+                )
+            )
     merged_entries = list(data["entries"])
     existing = {entry_key(e): i for i, e in enumerate(merged_entries)}
     for entry in entries:

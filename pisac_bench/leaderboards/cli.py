@@ -35,16 +35,30 @@ def _budget(text: str) -> int:
 def _cmd_build(args: argparse.Namespace) -> int:
     from pisac_bench.leaderboards.build import (
         empty_leaderboard,
+        file_protocol,
         measured_entries,
         merge_entries,
         write_leaderboard,
     )
     from pisac_bench.leaderboards.validate import load_leaderboard
+    from pisac_bench.tasks import DEFAULT_PROTOCOL, task_table
 
     out = Path(args.output)
-    base = load_leaderboard(out) if out.exists() else empty_leaderboard(args.description or "")
+    task_table(args.protocol or DEFAULT_PROTOCOL)  # an unknown protocol is refused here
+    if out.exists():
+        base = load_leaderboard(out)
+        if args.protocol and args.protocol != file_protocol(base):
+            raise ValueError(
+                f"{out} is a leaderboard of protocol {file_protocol(base)}, not {args.protocol}: "
+                "write the entries of another protocol to a file of their own"
+            )
+    else:
+        base = empty_leaderboard(args.description or "", args.protocol or DEFAULT_PROTOCOL)
     entries, refused = measured_entries(
-        args.runs, skip_refused=args.skip_refused, agent_name=args.agent_name
+        args.runs,
+        skip_refused=args.skip_refused,
+        agent_name=args.agent_name,
+        protocol=file_protocol(base),
     )
     for path, reason in refused.items():
         print(f"skipped {path}: {reason}")
@@ -278,6 +292,12 @@ def add_leaderboard_parser(sub: Any) -> None:
         "--replace", action="store_true", help="replace entries of the same agent, task and budget"
     )
     p.add_argument("--description", default=None, help="description of a new file")
+    p.add_argument(
+        "--protocol",
+        default=None,
+        help="the protocol of a new file: pisac (default) or representation; runs of another "
+        "protocol are refused (an existing file keeps its own)",
+    )
     p.set_defaults(func=_cmd_build)
 
     p = cmds.add_parser("validate", help="schema and consistency checks")

@@ -6,7 +6,14 @@ import difflib
 
 import gymnasium as gym
 
-from pisac_bench.tasks import TASKS, WRAPPER_SETTINGS, default_camera_id
+from pisac_bench.tasks import (
+    DEFAULT_PROTOCOL,
+    PROTOCOLS,
+    TASKS,
+    WRAPPER_SETTINGS,
+    default_camera_id,
+    task_table,
+)
 from pisac_bench.validation import positive_int
 from pisac_bench.wrappers.action_repeat import ActionRepeat
 from pisac_bench.wrappers.dm_control_env import DMControlEnv, suite_task_names
@@ -51,21 +58,24 @@ def resolve_env_settings(
     frame_stack: int | None = None,
     image_size: int | tuple[int, int] | None = None,
     camera_id: int | None = None,
+    protocol: str = DEFAULT_PROTOCOL,
 ) -> EnvSettings:
     """Validate the arguments of :func:`make_env` and fill in the protocol's settings.
 
     Raises:
-        ValueError: an unknown task or obs kind, an invalid override, a pixel setting for a state
-            env, or an off-protocol task without an explicit ``action_repeat``.
+        ValueError: an unknown task, obs kind or protocol, an invalid override, a pixel setting for
+            a state env, or an off-protocol task without an explicit ``action_repeat``.
     """
     domain, _ = _split_task(task)
     if obs not in ("pixels", "states"):
         raise ValueError(f"obs must be 'pixels' or 'states', got {obs!r}")
     reasons = []
-    spec = TASKS.get(task)
+    spec = task_table(protocol).get(task)
+    # A variant that sets the action repeat sets it for every task, benchmark or not.
+    protocol_ar = spec.action_repeat if spec else PROTOCOLS[protocol].get("action_repeat")
     if spec is None:
         reasons.append(f"task {task} is not a benchmark task")
-        if action_repeat is None:
+        if action_repeat is None and protocol_ar is None:
             raise ValueError(
                 f"{task} is not one of the 9 benchmark tasks, so it has no protocol action repeat; "
                 "pass action_repeat=N explicitly"
@@ -75,7 +85,6 @@ def resolve_env_settings(
         extra = [name for name, value in given.items() if value is not None]
         if extra:
             raise ValueError(f"{', '.join(extra)} apply to pixel observations only, not to states")
-    protocol_ar = spec.action_repeat if spec else None
     ar = positive_int(action_repeat, "action_repeat") if action_repeat is not None else protocol_ar
     assert ar is not None
     if spec is not None and ar != spec.action_repeat:
@@ -100,7 +109,7 @@ def resolve_env_settings(
     if obs == "pixels" and camera != protocol_camera:
         reasons.append(f"camera {camera} != protocol {protocol_camera}")
 
-    return EnvSettings(task, obs, ar, stack, hw[0], hw[1], camera, tuple(reasons))
+    return EnvSettings(task, obs, ar, stack, hw[0], hw[1], camera, tuple(reasons), protocol)
 
 
 def make_env(
@@ -112,13 +121,15 @@ def make_env(
     frame_stack: int | None = None,
     image_size: int | tuple[int, int] | None = None,
     camera_id: int | None = None,
+    protocol: str = DEFAULT_PROTOCOL,
 ) -> ProtocolEnv:
     """Build a protocol environment for ``task`` (``"cheetah-run"``).
 
     Pixels: ``(9, 84, 84)`` uint8, the last 3 rendered frames, oldest first. States: the flattened
     float32 observation in the suite's key order. Overrides change a setting and mark the env
-    off-protocol (``env.settings.off_protocol``). ``seed`` seeds the first reset that has
-    no seed of its own.
+    off-protocol (``env.settings.off_protocol``). ``protocol`` picks a protocol variant of
+    :data:`pisac_bench.tasks.PROTOCOLS` (``"representation"``: action repeat 2 on every task).
+    ``seed`` seeds the first reset that has no seed of its own.
 
     Example:
         >>> env = make_env("cheetah-run", seed=0)
@@ -136,6 +147,7 @@ def make_env(
         frame_stack=frame_stack,
         image_size=image_size,
         camera_id=camera_id,
+        protocol=protocol,
     )
     domain, name = _split_task(task)
     # dm_control task; its time limit (1000 env steps) ends episodes as truncations.

@@ -26,6 +26,8 @@ class EnvSettings:
     image_width: int
     camera_id: int
     off_protocol_reasons: tuple[str, ...] = field(default=())
+    protocol: str = "pisac"
+    """The protocol (:data:`pisac_bench.tasks.PROTOCOLS`) the settings were resolved against."""
 
     @property
     def off_protocol(self) -> bool:
