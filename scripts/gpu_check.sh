@@ -21,6 +21,15 @@
 # 5. OUT_DIR/gpu_check.json: driver, doctor's checks, device, CUDA and renderer from the record,
 #    env steps reached, training agent steps/s, evaluation time, the evaluations; OUT_DIR/run/ is the
 #    run record, OUT_DIR/train.log its output.
+#
+# Follow-ups once this check passes (GPU jobs; each a `pisac-bench sweep`, 5 or more seeds):
+# - the main protocol's pixel benchmark: pisac and sac on the nine tasks to 100k and 500k env steps;
+# - Representation PI-SAC (docs/agents.md): pisac-rep-actor, -critic, -both, -critic-grads with
+#   --protocol representation on the Dreamer tasks (walker-walk, walker-stand, hopper-stand,
+#   cheetah-run, ...) to 500k env steps;
+# - task transfer across beta: pisac-rep-both sources with --agent-config beta=B on cartpole-balance,
+#   walker-stand and walker-walk, then targets with --init-representation SOURCE on cartpole-swingup,
+#   walker-walk and walker-stand (the paper's section 5).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-${OUT:-gpu_check}}"
