@@ -3,15 +3,19 @@
 # train on cartpole-swingup with the fastest encoder setting, and write one JSON report.
 #
 #   scripts/gpu_check.sh [OUT_DIR]        (default OUT_DIR: $OUT, else ./gpu_check)
-#   WHEELS=DIR scripts/gpu_check.sh ...   (offline: install the package's dependencies from DIR)
+#   WHEELS=DIR scripts/gpu_check.sh ...   (offline: the machine's torch, the wheels of DIR, made by
+#                                          scripts/gpu_wheels.sh, and the package from this folder)
+#   GL_DEBS=DIR ...                       (EGL loader packages to unpack when libEGL is missing)
 #   CHECK_ONLY=1 scripts/gpu_check.sh     (the install and `pisac-bench doctor` only, no training)
 #
 # 1. The NVIDIA driver's version (nvidia-smi). None: stop, writing why.
-# 2. .venv-gpu, which sees the system's packages (a CUDA torch already installed is used as it is).
-#    An install that did not finish (no .venv-gpu/.installed) is removed and done again. torch is
-#    installed only when none imports, from the index that matches the driver: PyPI's default build
-#    (CUDA 13) needs driver 580 or newer; 525-579 get CUDA 12.6's, older ones CUDA 11.8's. Offline
-#    (WHEELS) it must already be there: the script stops with the command to run.
+# 2. Online: .venv-gpu, which sees the system's packages (a CUDA torch already installed is used as
+#    it is). An install that did not finish (no .venv-gpu/.installed) is removed and done again.
+#    torch is installed only when none imports, from the index that matches the driver: PyPI's
+#    default build (CUDA 13) needs driver 580 or newer; 525-579 get CUDA 12.6's, older ones CUDA
+#    11.8's. Offline (WHEELS): python3's own torch (the script stops with the command to run when it
+#    has none), the wheels installed with --no-deps into .gpu-site (again when .gpu-site/.installed
+#    is missing), and pisac_bench from this folder on PYTHONPATH.
 # 3. `pisac-bench doctor --json`: torch against the driver, free GPU memory, the OpenGL renderer
 #    (llvmpipe means rendering on the CPU), a C compiler for compile_encoder. A failing check stops
 #    the script with its fix; without a compiler the run goes on without compile_encoder.
@@ -50,26 +54,46 @@ if [ "$major" -ge 580 ]; then index=""                                   # PyPI:
 elif [ "$major" -ge 525 ]; then index="https://download.pytorch.org/whl/cu126"
 else index="https://download.pytorch.org/whl/cu118"; fi
 
-if [ ! -f .venv-gpu/.installed ]; then
-    rm -rf .venv-gpu
-    python3 -m venv --system-site-packages .venv-gpu || { report stopped "python3 -m venv failed"; exit 1; }
-    offline=()
-    [ -n "${WHEELS:-}" ] && offline=(--no-index --find-links "$WHEELS" --no-build-isolation)
-    if ! .venv-gpu/bin/python -c "import torch" 2>/dev/null; then
-        if [ -n "${WHEELS:-}" ]; then
+if [ -n "${GL_DEBS:-}" ] && ! ldconfig -p | grep -q 'libEGL\.so\.1'; then
+    # No EGL loader: unpack Debian's (scripts/gpu_wheels.sh fetched them) so MuJoCo finds the
+    # NVIDIA driver's EGL.
+    for deb in "$GL_DEBS"/*.deb; do dpkg -x "$deb" /; done
+    ldconfig
+fi
+if [ -n "${WHEELS:-}" ]; then
+    # Offline: the machine's own python3 keeps its CUDA torch (it may live in a venv, which a new
+    # venv would not see); the wheels go to a target folder beside it, the package runs from here.
+    site=.gpu-site
+    py=python3
+    if [ ! -f "$site/.installed" ]; then
+        rm -rf "$site"
+        "$py" -c "import torch" 2>/dev/null || {
             report stopped "no torch here and no network: install it first (pip install torch${index:+ --index-url $index})"
             exit 1
-        fi
-        .venv-gpu/bin/pip install -q torch ${index:+--index-url "$index"} \
-            || { report stopped "pip install torch${index:+ --index-url $index} failed"; exit 1; }
+        }
+        "$py" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target "$site" \
+            "$WHEELS"/*.whl || { report stopped "installing the wheels of $WHEELS failed"; exit 1; }
+        touch "$site/.installed"
     fi
-    .venv-gpu/bin/pip install -q "${offline[@]}" -e . || { report stopped "pip install -e . failed"; exit 1; }
-    touch .venv-gpu/.installed
+    export PYTHONPATH="$PWD:$PWD/$site${PYTHONPATH:+:$PYTHONPATH}"
+else
+    py=.venv-gpu/bin/python
+    if [ ! -f .venv-gpu/.installed ]; then
+        rm -rf .venv-gpu
+        python3 -m venv --system-site-packages .venv-gpu || { report stopped "python3 -m venv failed"; exit 1; }
+        if ! "$py" -c "import torch" 2>/dev/null; then
+            .venv-gpu/bin/pip install -q torch ${index:+--index-url "$index"} \
+                || { report stopped "pip install torch${index:+ --index-url $index} failed"; exit 1; }
+        fi
+        .venv-gpu/bin/pip install -q -e . || { report stopped "pip install -e . failed"; exit 1; }
+        touch .venv-gpu/.installed
+    fi
 fi
+bench() { "$py" -c 'import sys; from pisac_bench.cli import main; sys.exit(main())' "$@"; }
 
-.venv-gpu/bin/pisac-bench doctor --json > "$out/doctor.json"
+bench doctor --json > "$out/doctor.json"
 doctor_status=$?
-.venv-gpu/bin/pisac-bench doctor | tee "$out/doctor.txt"
+bench doctor | tee "$out/doctor.txt"
 if [ "$doctor_status" -ne 0 ]; then
     report stopped "pisac-bench doctor found a failing check: see doctor.txt for its fix"
     exit 1
@@ -77,15 +101,15 @@ fi
 [ -n "${CHECK_ONLY:-}" ] && { report checked "install and doctor only (CHECK_ONLY)"; exit 0; }
 
 options=(bf16=true channels_last=true compile_encoder=true)
-.venv-gpu/bin/python -c 'import json, sys
+"$py" -c 'import json, sys
 checks = {c["name"]: c["status"] for c in json.load(open(sys.argv[1]))}
 sys.exit(checks.get("c compiler") != "ok")' "$out/doctor.json" || options=(bf16=true channels_last=true)
-.venv-gpu/bin/pisac-bench train --agent pisac --task cartpole-swingup --seed 0 --env-steps 100k \
+bench train --agent pisac --task cartpole-swingup --seed 0 --env-steps 100k \
     --device cuda --agent-config "${options[@]}" \
     --eval-every-env-steps 10000 --eval-episodes 5 --max-wall-s 480 \
     --run-dir "$out/run" --progress lines 2>&1 | tee "$out/train.log"
 
-.venv-gpu/bin/python - "$out" "$driver" <<'PY'
+"$py" - "$out" "$driver" <<'PY'
 import json, sys
 from pathlib import Path
 
