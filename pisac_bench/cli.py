@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -84,10 +85,12 @@ def _cmd_env(args: argparse.Namespace) -> int:
 def _cmd_agents(args: argparse.Namespace) -> int:
     from pisac_bench.agents import agent_names, resolve_agent_class
 
-    for name in agent_names():
+    names = agent_names()
+    width = max(len(name) for name in names)
+    for name in names:
         cls = resolve_agent_class(name)
         where = f"{cls.__module__}:{cls.__qualname__}"
-        print(f"{name:12s} {where} ({cls.obs_kind}, window {cls.window_agent_steps} agent steps)")
+        print(f"{name:{width}s} {where} ({cls.obs_kind}, window {cls.window_agent_steps} agent steps)")
     return 0
 
 
@@ -364,6 +367,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
+    except BrokenPipeError:  # the reader went away (`pisac-bench agents | head`): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -25,3 +25,24 @@ def test_unknown_task_exits_nonzero():
     )
     assert result.returncode == 2
     assert "did you mean 'cheetah-run'" in result.stderr
+
+
+def test_a_closed_pipe_ends_quietly():
+    """``pisac-bench agents | head -1``: the reader has gone; no traceback, status 141."""
+    import os
+    import subprocess
+    import sys
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the first line is written
+    script = "import sys; from pisac_bench.cli import main; sys.exit(main(['agents']))"
+    done = subprocess.run(
+        [sys.executable, "-c", script],
+        stdout=write_end,
+        stderr=subprocess.PIPE,
+        timeout=120,
+        check=False,
+    )
+    os.close(write_end)
+    assert done.returncode == 141, done.stderr
+    assert b"Traceback" not in done.stderr and b"BrokenPipe" not in done.stderr
