@@ -214,6 +214,30 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0 if result.identical else 1
 
 
+def _cmd_track(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.config import parse_env_steps
+    from pisac_bench.harness.records import RunRecord
+    from pisac_bench.harness.tracking import format_tracking, metric_tracking
+
+    records = [RunRecord(path) for path in (args.run_a, args.run_b)]
+    for record in records:
+        if not record.exists():
+            raise ValueError(f"{record.dir} holds no run record (config.json missing)")
+    limit = parse_env_steps(args.env_steps) if args.env_steps is not None else None
+    a, b = records
+    rows = metric_tracking(a.metrics(), b.metrics(), limit)
+    print(f"A: {a.dir}\nB: {b.dir}\n")
+    print(format_tracking(rows, "A", "B"))
+    returns_b = {e["env_steps"]: e["mean_return"] for e in b.evals()}
+    print("| env steps | return A | return B |\n| --- | --- | --- |")
+    for entry in a.evals():
+        if entry["env_steps"] in returns_b and (limit is None or entry["env_steps"] <= limit):
+            print(
+                f"| {entry['env_steps']} | {entry['mean_return']:.1f} | {returns_b[entry['env_steps']]:.1f} |"
+            )
+    return 0
+
+
 def _cmd_doctor(args: argparse.Namespace) -> int:
     from pisac_bench.doctor import checks_as_dicts, doctor_checks, format_checks
 
@@ -306,7 +330,7 @@ def _add_run_commands(sub: Any) -> None:
 
 
 def _add_record_commands(sub: Any) -> None:
-    """The subcommands report, verify and doctor."""
+    """The subcommands report, verify, track and doctor."""
     p = sub.add_parser("report", help="milestone table and learning curves of run records")
     p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
     p.add_argument(
@@ -328,6 +352,14 @@ def _add_record_commands(sub: Any) -> None:
         help="how far to re-run (default: the record's checkpoint interval, e.g. 10k)",
     )
     p.set_defaults(func=_cmd_verify)
+
+    p = sub.add_parser(
+        "track", help="how closely two runs' training metrics track each other (bf16 vs fp32)"
+    )
+    p.add_argument("run_a", help="the reference run directory")
+    p.add_argument("run_b", help="the run compared with it")
+    p.add_argument("--env-steps", default=None, help="compare up to this env step (e.g. 10k)")
+    p.set_defaults(func=_cmd_track)
 
     p = sub.add_parser("doctor", help="check torch/CUDA/driver, rendering and a C compiler, with fixes")
     p.add_argument("--json", action="store_true", help="the checks as JSON")

@@ -5,15 +5,26 @@
 # benchmarks/README.md (bf16 autocast, channels_last, compiled FRN layers) and 2 torch threads.
 #
 #   scripts/cpu_pixel_runs.sh AGENT [MAX_WALL_S]     (AGENT: pisac or sac; default limit 3600 s)
+#   scripts/cpu_pixel_runs.sh pisac-fp32 [MAX_WALL_S]
+#
+# pisac-fp32 is the precision check: the same pisac run in fp32 (eager, no option), to 10k env
+# steps, in results/pixels-cpu-fp32; then
+#   pisac-bench track results/pixels-cpu-fp32/pisac/cartpole-swingup/seed_0 \
+#       results/pixels-cpu/pisac/cartpole-swingup/seed_0 --env-steps 10k
+# says how closely the bf16 run's losses and CEB terms track it.
 #
 # Each invocation trains until the last episode end before MAX_WALL_S seconds, checkpoints and
 # stops; running it again (same command, same --torch-threads) continues from the checkpoint,
 # bit for bit on CPU. A finished run is reported as such and left alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-agent="${1:?usage: scripts/cpu_pixel_runs.sh pisac|sac [MAX_WALL_S]}"
+agent="${1:?usage: scripts/cpu_pixel_runs.sh pisac|sac|pisac-fp32 [MAX_WALL_S]}"
 limit="${2:-3600}"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
-"${PISAC_BENCH:-.venv/bin/pisac-bench}" train --agent "$agent" --task cartpole-swingup --seed 0 \
-    --env-steps 100k --torch-threads 2 --max-wall-s "$limit" --progress lines \
+common=(--task cartpole-swingup --seed 0 --torch-threads 2 --max-wall-s "$limit" --progress lines)
+if [ "$agent" = pisac-fp32 ]; then
+    exec "${PISAC_BENCH:-.venv/bin/pisac-bench}" train --agent pisac "${common[@]}" --env-steps 10k \
+        --root results/pixels-cpu-fp32
+fi
+exec "${PISAC_BENCH:-.venv/bin/pisac-bench}" train --agent "$agent" "${common[@]}" --env-steps 100k \
     --agent-config bf16=true channels_last=true compile_encoder=true --root results/pixels-cpu
