@@ -192,8 +192,11 @@ def _write_report(run_paths: Sequence[str | Path], out: Path | None, random_epis
     runs = load_runs(run_paths)
     random_returns = None
     if random_episodes > 0:
-        tasks = sorted({r.task for r in runs if r.task in TASKS})
-        random_returns = {t: random_policy_returns(t, random_episodes) for t in tasks}
+        on_table = {r.task_label: r for r in runs if r.task in TASKS}
+        random_returns = {
+            label: random_policy_returns(run.task, random_episodes, protocol=run.protocol)
+            for label, run in sorted(on_table.items())
+        }
     text = format_report(runs, random_returns)
     print(text)
     if out is not None:

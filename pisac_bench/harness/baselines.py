@@ -15,13 +15,18 @@ from gymnasium import spaces
 
 from pisac_bench.harness.evaluation import run_episode
 from pisac_bench.seeding import eval_episode_seed
+from pisac_bench.tasks import DEFAULT_PROTOCOL
 from pisac_bench.wrappers import make_env
 
 __all__ = ["random_policy_returns"]
 
 
-def random_policy_returns(task: str, episodes: int = 10, seed: int = 0) -> list[float]:
+def random_policy_returns(
+    task: str, episodes: int = 10, seed: int = 0, protocol: str = DEFAULT_PROTOCOL
+) -> list[float]:
     """Returns ``(episodes,)`` of the uniform random policy on ``task`` (see the module docstring).
+
+    The env is the one of ``protocol`` (its action repeat).
 
     Example:
         >>> returns = random_policy_returns("cartpole-swingup", episodes=2)
@@ -30,7 +35,7 @@ def random_policy_returns(task: str, episodes: int = 10, seed: int = 0) -> list[
     """
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
-    env = make_env(task, obs="states")
+    env = make_env(task, obs="states", protocol=protocol)
     space = env.action_space
     assert isinstance(space, spaces.Box), space  # every benchmark task has Box actions
     low, high = space.low, space.high

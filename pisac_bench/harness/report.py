@@ -20,7 +20,7 @@ import numpy as np
 from pisac_bench.harness.record_types import EvalEntry
 from pisac_bench.harness.records import SUPERSEDED_PREFIX, RunRecord
 from pisac_bench.stats import format_mean_std, mean_std
-from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS, TaskSpec
+from pisac_bench.tasks import DEFAULT_PROTOCOL, MILESTONES_ENV_STEPS, TaskSpec, task_table
 
 __all__ = [
     "RunData",
@@ -44,6 +44,20 @@ class RunData:
     reason: str | None
     evals: list[EvalEntry]
     off_protocol: bool
+    protocol: str = DEFAULT_PROTOCOL
+    """The protocol (variant) the run followed."""
+
+    @property
+    def task_label(self) -> str:
+        """The task as the report shows it: with the protocol when it is a variant."""
+        return (
+            self.task if self.protocol == DEFAULT_PROTOCOL else f"{self.task} ({self.protocol} protocol)"
+        )
+
+    @property
+    def spec(self) -> TaskSpec | None:
+        """The task's row in the run's protocol table (None off the table)."""
+        return task_table(self.protocol).get(self.task)
 
     def milestone(self, env_steps: int) -> float | None:
         """Mean return of the evaluation at exactly ``env_steps``, if there is one."""
@@ -94,6 +108,7 @@ def load_runs(paths: Iterable[str | Path]) -> list[RunData]:
                 reason=summary.get("reason"),
                 evals=record.evals(),
                 off_protocol=bool(config.get("off_protocol_reasons")),
+                protocol=str(config.get("protocol", {}).get("name", DEFAULT_PROTOCOL)),
             )
         )
     return runs
@@ -104,7 +119,7 @@ def milestone_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
     groups: dict[tuple[str, str], list[RunData]] = defaultdict(list)
     for run in runs:
         if run.status != "failed":
-            groups[(run.agent, run.task)].append(run)
+            groups[(run.agent, run.task_label)].append(run)
     rows = []
     for (agent, task), members in sorted(groups.items()):
         row: dict[str, Any] = {
@@ -118,7 +133,7 @@ def milestone_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
             if scores:
                 cell["mean"], cell["std"] = mean_std(list(scores.values()))
             row[str(milestone)] = cell
-        spec = TASKS.get(task)
+        spec = members[0].spec
         row["paper_pisac"] = {
             "100000": spec.paper_pisac_100k if spec else None,
             "500000": spec.paper_pisac_500k if spec else None,
@@ -150,7 +165,8 @@ def format_report(
 ) -> str:
     """The Markdown report: the milestone table, then failed runs.
 
-    ``random_returns``: the random policy's episode returns per task, shown in their own column.
+    ``random_returns``: the random policy's episode returns per task (:attr:`RunData.task_label`),
+    shown in their own column.
     """
     head = "| agent | task | 100k env steps | 500k env steps | paper PI-SAC 100k | paper PI-SAC 500k |"
     rule = "| --- | --- | --- | --- | --- | --- |"
@@ -233,7 +249,7 @@ def plot_learning_curves(
     by_task: dict[str, dict[str, list[RunData]]] = defaultdict(lambda: defaultdict(list))
     for run in runs:
         if run.status != "failed" and run.evals:
-            by_task[run.task][run.agent].append(run)
+            by_task[run.task_label][run.agent].append(run)
     paths = []
     for task, agents in sorted(by_task.items()):
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -243,7 +259,8 @@ def plot_learning_curves(
         if random_returns is not None and random_returns.get(task):
             floor = float(np.mean(random_returns[task]))
             ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
-        _plot_paper_scores(ax, TASKS.get(task), reached)
+        first = next(iter(agents.values()))[0]
+        _plot_paper_scores(ax, first.spec, reached)
         ax.set_xlabel("env steps")
         episodes = {len(e["returns"]) for m in agents.values() for r in m for e in r.evals}
         per = f"mean of {episodes.pop()} episodes" if len(episodes) == 1 else "mean over episodes"
@@ -253,7 +270,8 @@ def plot_learning_curves(
         ax.legend(loc="best", fontsize=8)
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        path = out / f"{task}.png"
+        name = first.task if first.protocol == DEFAULT_PROTOCOL else f"{first.task}-{first.protocol}"
+        path = out / f"{name}.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)
         paths.append(path)

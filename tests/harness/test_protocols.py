@@ -143,3 +143,38 @@ def test_an_unknown_protocol_is_refused(tmp_path, capsys):
     )
     assert "unknown protocol 'dreamer'" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_report_names_the_variant_and_its_baselines(tmp_path):
+    from pisac_bench.harness.baselines import random_policy_returns
+    from pisac_bench.harness.report import format_report, load_runs, plot_learning_curves
+
+    config = RunConfig(
+        AGENT,
+        "cartpole-swingup",
+        protocol="representation",
+        budget_env_steps=2000,
+        eval_every_env_steps=1000,
+        eval_episodes=1,
+    )
+    train(config, tmp_path / "variant", progress=False, env_factory=make_fake_env)
+    main_config = RunConfig(
+        AGENT, "cartpole-swingup", budget_env_steps=2000, eval_every_env_steps=1000, eval_episodes=1
+    )
+    train(main_config, tmp_path / "main", progress=False, env_factory=make_fake_env)
+    runs = load_runs([tmp_path])
+    label = "cartpole-swingup (representation protocol)"
+    assert sorted(r.task_label for r in runs) == ["cartpole-swingup", label]
+    text = format_report(runs, {label: [1.0], "cartpole-swingup": [2.0]})
+    (variant_row,) = [line for line in text.splitlines() if label in line]
+    (main_row,) = [line for line in text.splitlines() if "| cartpole-swingup |" in line]
+    # The variant has no Table 1 score; the main protocol's row keeps the paper's 816 ± 72.
+    assert (
+        variant_row.endswith("| - | - | 1 |") and "816 ± 72" in main_row and main_row.endswith("| 2 |")
+    )
+    names = sorted(p.name for p in plot_learning_curves(runs, tmp_path / "plots"))
+    assert names == ["cartpole-swingup-representation.png", "cartpole-swingup.png"]
+    # The variant's random policy acts at action repeat 2: other returns than at the main protocol's 4.
+    assert random_policy_returns(
+        "cartpole-swingup", 1, protocol="representation"
+    ) != random_policy_returns("cartpole-swingup", 1)
