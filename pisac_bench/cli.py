@@ -181,15 +181,33 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _write_report(run_paths: Sequence[str | Path], out: Path | None, random_episodes: int = 10) -> None:
+def _write_report(
+    run_paths: Sequence[str | Path],
+    out: Path | None,
+    random_episodes: int = 10,
+    reference_file: str | None = None,
+    reference_agents: Sequence[str] = (),
+) -> None:
     """Print the milestone report of ``run_paths``; with ``out``, write report.md and the curves.
+
+    ``reference_file`` (a leaderboard): the reported scores of ``reference_agents`` beside the runs.
 
     ``random_episodes`` > 0 measures the random policy on each task for the baseline column/line.
     """
     from pisac_bench.harness.baselines import random_policy_returns
-    from pisac_bench.harness.report import format_report, load_runs, plot_learning_curves
+    from pisac_bench.harness.report import (
+        format_report,
+        load_runs,
+        plot_learning_curves,
+        reference_scores,
+    )
 
     runs = load_runs(run_paths)
+    references = None
+    if reference_file is not None:
+        from pisac_bench.leaderboards.validate import load_leaderboard
+
+        references = reference_scores(load_leaderboard(reference_file)["entries"], reference_agents)
     random_returns = None
     if random_episodes > 0:
         on_table = {r.task_label: r for r in runs if r.task in TASKS}
@@ -197,13 +215,13 @@ def _write_report(run_paths: Sequence[str | Path], out: Path | None, random_epis
             label: random_policy_returns(run.task, random_episodes, protocol=run.protocol)
             for label, run in sorted(on_table.items())
         }
-    text = format_report(runs, random_returns)
+    text = format_report(runs, random_returns, references)
     print(text)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.md").write_text(text + "\n")
         print(f"report: {out / 'report.md'}")
-        for path in plot_learning_curves(runs, out, random_returns):
+        for path in plot_learning_curves(runs, out, random_returns, references):
             print(f"learning curve: {path}")
 
 
@@ -252,7 +270,13 @@ def _cmd_doctor(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     if args.random_episodes < 0:
         raise ValueError(f"--random-episodes must be 0 (off) or more, got {args.random_episodes}")
-    _write_report(args.runs, Path(args.out) if args.out else None, args.random_episodes)
+    _write_report(
+        args.runs,
+        Path(args.out) if args.out else None,
+        args.random_episodes,
+        args.references,
+        args.reference_agents,
+    )
     return 0
 
 
@@ -344,6 +368,19 @@ def _add_record_commands(sub: Any) -> None:
         type=int,
         default=10,
         help="episodes of the uniform random policy per task, for the baseline (0: none)",
+    )
+    p.add_argument(
+        "--references",
+        default=None,
+        metavar="LEADERBOARD",
+        help="a leaderboard file (e.g. leaderboards/reference.json) whose reported scores to show "
+        "beside the runs of the main protocol",
+    )
+    p.add_argument(
+        "--reference-agents",
+        nargs="+",
+        default=["DrQ", "DrQ-v2"],
+        help="the agents of --references to show (default: DrQ DrQ-v2)",
     )
     p.set_defaults(func=_cmd_report)
 

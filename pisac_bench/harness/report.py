@@ -23,12 +23,14 @@ from pisac_bench.stats import format_mean_std, mean_std
 from pisac_bench.tasks import DEFAULT_PROTOCOL, MILESTONES_ENV_STEPS, TaskSpec, task_table
 
 __all__ = [
+    "ReferenceScore",
     "RunData",
     "find_runs",
     "format_report",
     "load_runs",
     "milestone_rows",
     "plot_learning_curves",
+    "reference_scores",
 ]
 
 
@@ -65,6 +67,47 @@ class RunData:
             if entry["env_steps"] == env_steps:
                 return float(entry["mean_return"])
         return None
+
+
+@dataclass(frozen=True)
+class ReferenceScore:
+    """A published score to show beside a task's runs: who, at which budget, mean and std."""
+
+    name: str
+    budget_env_steps: int
+    mean: float
+    std: float | None
+
+
+def reference_scores(
+    entries: Iterable[Mapping[str, Any]], agents: Sequence[str]
+) -> dict[str, list[ReferenceScore]]:
+    """By task, the leaderboard ``entries`` of the agents named (in the order of ``agents``).
+
+    Raises:
+        ValueError: an agent has no entry; the message lists the file's agents.
+
+    Example:
+        >>> entry = {"agent": {"name": "DrQ"}, "task": "cheetah-run", "budget_env_steps": 100000,
+        ...          "mean": 344.0, "std": 67.0}
+        >>> reference_scores([entry], ["DrQ"])["cheetah-run"]
+        [ReferenceScore(name='DrQ', budget_env_steps=100000, mean=344.0, std=67.0)]
+    """
+    entries = list(entries)
+    known = sorted({e["agent"]["name"] for e in entries})
+    missing = [a for a in agents if a not in known]
+    if missing:
+        raise ValueError(f"no reference entries of {missing}; the file's agents: {', '.join(known)}")
+    out: dict[str, list[ReferenceScore]] = defaultdict(list)
+    for agent in agents:
+        for e in sorted(
+            (e for e in entries if e["agent"]["name"] == agent), key=lambda e: e["budget_env_steps"]
+        ):
+            std = None if e["std"] is None else float(e["std"])
+            out[e["task"]].append(
+                ReferenceScore(agent, int(e["budget_env_steps"]), float(e["mean"]), std)
+            )
+    return dict(out)
 
 
 def _is_run_record(config_path: Path) -> bool:
@@ -161,12 +204,15 @@ def _random_cell(returns: Sequence[float] | None) -> str:
 
 
 def format_report(
-    runs: Sequence[RunData], random_returns: Mapping[str, Sequence[float]] | None = None
+    runs: Sequence[RunData],
+    random_returns: Mapping[str, Sequence[float]] | None = None,
+    references: Mapping[str, Sequence[ReferenceScore]] | None = None,
 ) -> str:
-    """The Markdown report: the milestone table, then failed runs.
+    """The Markdown report: the milestone table, reported scores, then failed runs.
 
     ``random_returns``: the random policy's episode returns per task (:attr:`RunData.task_label`),
-    shown in their own column.
+    shown in their own column. ``references``: published scores by task (:func:`reference_scores`),
+    listed for the tasks of main-protocol runs.
     """
     head = "| agent | task | 100k env steps | 500k env steps | paper PI-SAC 100k | paper PI-SAC 500k |"
     rule = "| --- | --- | --- | --- | --- | --- |"
@@ -186,6 +232,14 @@ def format_report(
     lines.append(
         "Scores: mean return of the evaluation episodes (protocol: 10) at exactly that env step; mean ± std (ddof=1) over seeds."
     )
+    if references:
+        lines += ["", "Reported scores (reference entries), mean ± std over their seeds:"]
+        for task in sorted({r.task for r in runs if r.protocol == DEFAULT_PROTOCOL} & set(references)):
+            cells = ", ".join(
+                f"{ref.name} {format_mean_std(ref.mean, ref.std, decimals=0)} at {ref.budget_env_steps // 1000}k"
+                for ref in references[task]
+            )
+            lines.append(f"- {task}: {cells}")
     failed = [r for r in runs if r.status == "failed"]
     if failed:
         lines.append("")
@@ -228,16 +282,33 @@ def _plot_paper_scores(ax: Any, spec: TaskSpec | None, reached: int) -> None:
             ax.errorbar([500_000], [spec.paper_pisac_500k[0]], yerr=[spec.paper_pisac_500k[1]], fmt="k*")
 
 
+def _plot_references(ax: Any, references: Sequence[ReferenceScore], reached: int) -> None:
+    """Reported scores as markers at their budgets, where the curves reach half of them."""
+    for ref, marker in zip(references, "osD^v<>ph", strict=False):
+        if reached >= ref.budget_env_steps // 2:
+            ax.errorbar(
+                [ref.budget_env_steps],
+                [ref.mean],
+                yerr=[ref.std or 0.0],
+                fmt=marker,
+                capsize=3,
+                markerfacecolor="none",
+                label=f"{ref.name} (reported, {ref.budget_env_steps // 1000}k)",
+            )
+
+
 def plot_learning_curves(
     runs: Sequence[RunData],
     out_dir: str | Path,
     random_returns: Mapping[str, Sequence[float]] | None = None,
+    references: Mapping[str, Sequence[ReferenceScore]] | None = None,
 ) -> list[Path]:
     """One PNG per task: mean evaluation return vs env steps, mean ± std over seeds per agent.
 
     The paper's PI-SAC scores are marked at 100k and 500k env steps when the curves reach half of
     that budget (a short run's curve is not squeezed against the axis); ``random_returns`` adds the
-    random policy's mean return per task as a dashed line.
+    random policy's mean return per task as a dashed line, ``references`` the reported scores
+    (:func:`reference_scores`) on the tasks of main-protocol runs.
     """
     import matplotlib
 
@@ -261,6 +332,8 @@ def plot_learning_curves(
             ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
         first = next(iter(agents.values()))[0]
         _plot_paper_scores(ax, first.spec, reached)
+        if references and first.protocol == DEFAULT_PROTOCOL:
+            _plot_references(ax, references.get(first.task, ()), reached)
         ax.set_xlabel("env steps")
         episodes = {len(e["returns"]) for m in agents.values() for r in m for e in r.evals}
         per = f"mean of {episodes.pop()} episodes" if len(episodes) == 1 else "mean over episodes"

@@ -123,3 +123,33 @@ def _env():
     import os
 
     return dict(os.environ)
+
+
+def test_report_shows_reported_scores_of_a_reference_leaderboard(runs_root, tmp_path, capsys):
+    reference = ROOT / "leaderboards" / "reference.json"
+    entries = json.loads(reference.read_text())["entries"]
+    drq = [e for e in entries if e["agent"]["name"] == "DrQ" and e["task"] == "cartpole-swingup"]
+    out = tmp_path / "report"
+    args = [
+        "report",
+        str(runs_root),
+        "--out",
+        str(out),
+        "--random-episodes",
+        "0",
+        "--references",
+        str(reference),
+    ]
+    assert main(args) == 0
+    text = (out / "report.md").read_text()
+    (line,) = [line for line in text.splitlines() if line.startswith("- cartpole-swingup:")]
+    for e in sorted(drq, key=lambda e: e["budget_env_steps"]):
+        std = "" if e["std"] is None else f" ± {e['std']:.0f}"
+        assert f"DrQ {e['mean']:.0f}{std} at {e['budget_env_steps'] // 1000}k" in line, line
+    assert "DrQ-v2 " in line
+    with_refs = (out / "cartpole-swingup.png").read_bytes()
+    assert main(["report", str(runs_root), "--out", str(out), "--random-episodes", "0"]) == 0
+    assert (out / "cartpole-swingup.png").read_bytes() != with_refs  # the markers were drawn
+    capsys.readouterr()
+    assert main([*args, "--reference-agents", "DrQ-v9"]) == 2
+    assert "no reference entries of ['DrQ-v9']" in capsys.readouterr().err
