@@ -41,7 +41,9 @@ def test_windows_are_matched_by_both_counters_and_compared_by_hand():
     assert loss.max_abs_diff == 1.0 and loss.relative_diff == pytest.approx(0.5 / (7 / 3))
     # r of (1, 2, 4) against (1.5, 1, 4), by hand: means 7/3 and 6.5/3.
     da, db = [x - 7 / 3 for x in (1, 2, 4)], [y - 6.5 / 3 for y in (1.5, 1, 4)]
-    r = sum(x * y for x, y in zip(da, db)) / math.sqrt(sum(x * x for x in da) * sum(y * y for y in db))
+    r = sum(x * y for x, y in zip(da, db, strict=True)) / math.sqrt(
+        sum(x * x for x in da) * sum(y * y for y in db)
+    )
     assert loss.correlation == pytest.approx(r)
     assert (q.windows, q.max_abs_diff, q.correlation) == (1, 1.0, None)
 
