@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# PI-SAC on one CUDA GPU for about 8 minutes: install what the driver can run, check the machine,
-# train on cartpole-swingup with the fastest encoder setting, and write one JSON report.
+# PI-SAC on one CUDA GPU for about 7 minutes (under 10 with the install): install what the driver
+# can run, check the machine, train on cartpole-swingup with the fastest encoder setting, and write
+# one JSON report.
 #
 #   scripts/gpu_check.sh [OUT_DIR]        (default OUT_DIR: $OUT, else ./gpu_check)
 #   WHEELS=DIR scripts/gpu_check.sh ...   (offline: the machine's torch, the wheels of DIR, made by
@@ -19,7 +20,7 @@
 # 3. `pisac-bench doctor --json`: torch against the driver, free GPU memory, the OpenGL renderer
 #    (llvmpipe means rendering on the CPU), a C compiler for compile_encoder. A failing check stops
 #    the script with its fix; without a compiler the run goes on without compile_encoder.
-# 4. The run: --max-wall-s 480 stops it at the last episode end before 8 minutes, checkpointed
+# 4. The run: --max-wall-s 420 stops it at the last episode end before 7 minutes, checkpointed
 #    (running the script again continues it). Evaluations every 10k env steps of 5 episodes so that
 #    the minutes go to training: the run is off-protocol.
 # 5. OUT_DIR/gpu_check.json: driver, doctor's checks, device, CUDA and renderer from the record,
@@ -106,7 +107,7 @@ checks = {c["name"]: c["status"] for c in json.load(open(sys.argv[1]))}
 sys.exit(checks.get("c compiler") != "ok")' "$out/doctor.json" || options=(bf16=true channels_last=true)
 bench train --agent pisac --task cartpole-swingup --seed 0 --env-steps 100k \
     --device cuda --agent-config "${options[@]}" \
-    --eval-every-env-steps 10000 --eval-episodes 5 --max-wall-s 480 \
+    --eval-every-env-steps 10000 --eval-episodes 5 --max-wall-s 420 \
     --run-dir "$out/run" --progress lines 2>&1 | tee "$out/train.log"
 
 "$py" - "$out" "$driver" <<'PY'
