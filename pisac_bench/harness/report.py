@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from pisac_bench.harness.record_types import EvalEntry
+from pisac_bench.harness.record_types import ConfigRecord, EvalEntry
 from pisac_bench.harness.records import SUPERSEDED_PREFIX, RunRecord
 from pisac_bench.stats import format_mean_std, mean_std
 from pisac_bench.tasks import DEFAULT_PROTOCOL, MILESTONES_ENV_STEPS, TaskSpec, task_table
@@ -134,6 +134,15 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
     return found
 
 
+def _agent_label(config: ConfigRecord) -> str:
+    """The agent as the report names it; a transfer run names its frozen source too."""
+    agent = str(config["config"]["agent"])
+    source = config.get("init_representation")
+    if source is None:
+        return agent
+    return f"{agent} on {source['agent']}'s {source['task']} representation (frozen)"
+
+
 def load_runs(paths: Iterable[str | Path]) -> list[RunData]:
     """Load every run record under ``paths``."""
     runs = []
@@ -144,7 +153,7 @@ def load_runs(paths: Iterable[str | Path]) -> list[RunData]:
         runs.append(
             RunData(
                 path=path,
-                agent=cfg["agent"],
+                agent=_agent_label(config),
                 task=cfg["task"],
                 seed=int(cfg["seed"]),
                 status=summary.get("status", "running"),

@@ -56,7 +56,8 @@ def _kill_at_random_point(config, run_dir, duration_s, rng, fake, tries=4):
     """SIGKILL a subprocess run at a random time; a shorter one if it finished first.
 
     The subprocess can run faster than the reference did when the machine's load changes, so a
-    try whose run finished before the kill is discarded and retried with half the delay.
+    try whose run finished before the kill (its summary says finished, whether or not the process
+    had exited) is discarded and retried with half the delay.
     """
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     payload = json.dumps(dataclasses.asdict(config))
@@ -75,7 +76,9 @@ def _kill_at_random_point(config, run_dir, duration_s, rng, fake, tries=4):
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-        if proc.returncode != 0:
+        # Killed mid-way: done. Finished (exit 0), or killed after writing its final summary (in
+        # its teardown): too late, try again earlier.
+        if proc.returncode != 0 and RunRecord(run_dir).status() != "finished":
             break
         shutil.rmtree(run_dir)
         fraction /= 2

@@ -224,3 +224,15 @@ def test_leaderboard_entries_of_transfer_runs_name_the_source(source, target, tm
         "agent_state_sha256": state_sha256(_agent_state(source)["agent"]),
     }
     assert main(["leaderboard", "validate", str(board)]) == 0
+
+
+def test_the_report_keeps_a_transfer_run_apart_from_its_agents_other_runs(source, target):
+    from pisac_bench.harness.report import load_runs, milestone_rows
+
+    runs = load_runs([source, target])
+    labels = sorted(r.agent for r in runs)
+    assert labels == [
+        "pisac-rep-both",
+        "pisac-rep-both on pisac-rep-both's cartpole-balance representation (frozen)",
+    ]
+    assert len(milestone_rows(runs)) == 2
