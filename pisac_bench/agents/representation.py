@@ -16,7 +16,9 @@ Variants (``representation``), each a registered agent:
 
 In the first three, no SAC loss trains the conv encoder or a head: the CEB objective(s) alone do.
 The target critic takes ``z_e^det`` of the target encoder through a target copy of its head, both
-soft-updated with ``tau`` after every SAC step.
+soft-updated with ``tau`` after every SAC step. The SAC step is
+:meth:`~pisac_bench.agents.sac.PixelSAC.sac_step` with the inputs of :meth:`actor_input` and
+:meth:`critic_input`.
 
 Where the released PI-SAC differs (see docs/agents.md): a representation head takes no actions,
 since ``z_e^det`` must be a function of the observation alone when acting; and its BatchNorm keeps
@@ -42,7 +44,7 @@ from pisac_bench.agents.ceb import CEBHead
 from pisac_bench.agents.contract import Metrics
 from pisac_bench.agents.losses import ema_update_
 from pisac_bench.agents.pisac import PISAC, CEBObjective, PISACConfig
-from pisac_bench.agents.sac import AugmentedWindow, SACLearner
+from pisac_bench.agents.sac import SACLearner
 from pisac_bench.replay import Batch
 from pisac_bench.tasks import TaskSpec
 
@@ -90,6 +92,16 @@ class RepresentationPISACConfig(PISACConfig):
         if problems:
             raise ValueError(f"{type(self).__name__} options: {'; '.join(problems)}")
 
+    @property
+    def actor_takes_z(self) -> bool:
+        """Whether the actor takes ``z_e^det`` (else the conv features)."""
+        return self.representation in ("actor", "both")
+
+    @property
+    def critic_takes_z(self) -> bool:
+        """Whether the critic takes ``z_e^det`` (else the conv features, detached)."""
+        return self.representation != "actor"
+
 
 @dataclass
 class _ActorConfig(RepresentationPISACConfig):
@@ -123,8 +135,8 @@ class RepresentationPISAC(PISAC):
 
     def _learner(self) -> SACLearner:
         cfg = self.cfg
-        actor_dim = cfg.z_dim if cfg.representation in ("actor", "both") else cfg.feature_dim
-        critic_dim = cfg.feature_dim if cfg.representation == "actor" else cfg.z_dim
+        actor_dim = cfg.z_dim if cfg.actor_takes_z else cfg.feature_dim
+        critic_dim = cfg.z_dim if cfg.critic_takes_z else cfg.feature_dim
         return SACLearner(actor_dim, self.action_dim, cfg, (), critic_feature_dim=critic_dim)
 
     def _build_ceb_heads(self, forward_cond: int, backward_cond: int) -> None:
@@ -139,13 +151,11 @@ class RepresentationPISAC(PISAC):
     def _build(self, observation_space: spaces.Space) -> None:
         super()._build(observation_space)
         cfg = self.cfg
-        self.actor_head: CEBHead | None = (
-            self.forward_head if cfg.representation in ("actor", "both") else None
-        )
+        self.actor_head: CEBHead | None = self.forward_head if cfg.actor_takes_z else None
         self.critic_head: CEBHead | None = None
         if self.critic_objective is not None:
             self.critic_head = self.critic_objective.forward_head
-        elif cfg.representation != "actor":
+        elif cfg.critic_takes_z:
             self.critic_head = self.forward_head
         self.target_critic_head: CEBHead | None = None
         if self.critic_head is not None:
@@ -176,10 +186,15 @@ class RepresentationPISAC(PISAC):
 
         The conv encoders and the heads the actor and critic take ``z_e^det`` from.
         """
-        names = ["encoder", "target_encoder", "forward_head"]
-        names += [n for n in ("critic_forward_head", "target_critic_head") if n in self._modules()]
         modules = self._modules()
-        return {name: modules[name] for name in names}
+        names = [
+            "encoder",
+            "target_encoder",
+            "forward_head",
+            "critic_forward_head",
+            "target_critic_head",
+        ]
+        return {name: modules[name] for name in names if name in modules}
 
     def actor_input(self, features: torch.Tensor) -> torch.Tensor:
         """What the actor takes of conv features ``(B, F)``: ``z_e^det`` ``(B, Z)`` or them."""
@@ -190,37 +205,17 @@ class RepresentationPISAC(PISAC):
         head = self.target_critic_head if target else self.critic_head
         return features if head is None else head.representation(features)
 
-    def _features(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.actor_input(self.encode(self.encoder, obs))
+    def critic_trains_encoder(self) -> bool:
+        """Only with ``critic_encoder_grads``; else the CEB objective(s) alone train it."""
+        return self.cfg.representation == "critic_encoder_grads"
 
-    def sac_step(self, window: AugmentedWindow, batch: Batch) -> dict[str, torch.Tensor]:
-        """The SAC step of :class:`~pisac_bench.agents.sac.PixelSAC` with each network on its input."""
-        x0, x1 = window.units[0], window.units[1]
-        with torch.no_grad():
-            next_actor_in = self.actor_input(self.encode_units(self.encoder, x1))
-            next_target_in = self.critic_input(self.encode_units(self.target_encoder, x1), target=True)
-        with torch.set_grad_enabled(self.cfg.representation == "critic_encoder_grads"):
-            features = self.encode_units(self.encoder, x0)
-            critic_in = self.critic_input(features)
-        with torch.no_grad():
-            actor_in = self.actor_input(features)
-        metrics = self.sac.critic_step(
-            critic_in,
-            batch.actions[:, 0],
-            batch.rewards[:, 0],
-            batch.discounts[:, 0],
-            next_actor_in,
-            next_target_in,
-            self.generator,
-        )
-        # As PixelSAC: the actor step sees the inputs from before the critic's update.
-        metrics |= self.sac.actor_and_alpha_step(actor_in, self.generator, critic_features=critic_in)
-        self.sac.update_target_critic()
-        if not self.cfg.frozen_representation:
-            ema_update_(self.target_encoder, self.encoder, self.cfg.tau)
-            if self.target_critic_head is not None and self.critic_head is not None:
-                ema_update_(self.target_critic_head, self.critic_head, self.cfg.tau)
-        return metrics
+    def update_target_encoders(self) -> None:
+        """The target encoder and the target critic head (none when frozen: nothing moves)."""
+        if self.cfg.frozen_representation:
+            return
+        super().update_target_encoders()
+        if self.target_critic_head is not None and self.critic_head is not None:
+            ema_update_(self.target_critic_head, self.critic_head, self.cfg.tau)
 
     def update(self, batch: Batch) -> Metrics:
         """The SAC step, then (unless frozen) the CEB step on the same batch."""

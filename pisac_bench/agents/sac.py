@@ -220,7 +220,23 @@ class PixelSAC(_SACAgentBase):
         return self.encode_units(encoder, self.units(pixels))
 
     def _features(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encode(self.encoder, obs)
+        return self.actor_input(self.encode(self.encoder, obs))
+
+    def actor_input(self, features: torch.Tensor) -> torch.Tensor:
+        """What the actor takes of conv features ``(B, F)``: here the features themselves."""
+        return features
+
+    def critic_input(self, features: torch.Tensor, *, target: bool = False) -> torch.Tensor:
+        """What the (target) critic takes of (target) conv features ``(B, F)``: here the features."""
+        return features
+
+    def critic_trains_encoder(self) -> bool:
+        """Whether the critic's gradients train the conv encoder (they do here)."""
+        return True
+
+    def update_target_encoders(self) -> None:
+        """Step 4's soft update of the target encoder."""
+        ema_update_(self.target_encoder, self.encoder, self.cfg.tau)
 
     def crop_window(self, obs: torch.Tensor, positions: Sequence[int]) -> dict[int, torch.Tensor]:
         """The stacks at ``positions`` of a window batch ``(B, W, C, H, W)``, each randomly shifted.
@@ -250,25 +266,33 @@ class PixelSAC(_SACAgentBase):
         return AugmentedWindow(crops, {k: self.units(v) for k, v in crops.items()})
 
     def sac_step(self, window: AugmentedWindow, batch: Batch) -> dict[str, torch.Tensor]:
-        """Steps 1-4 of the module docstring on the window's x0 and x1."""
+        """Steps 1-4 of the module docstring on the window's x0 and x1.
+
+        The actor and the critics take :meth:`actor_input` and :meth:`critic_input` of the conv
+        features (the features themselves here; Representation PI-SAC's ``z_e^det``).
+        """
         x0, x1 = window.units[0], window.units[1]
         with torch.no_grad():
-            next_features = self.encode_units(self.encoder, x1)
-            next_target_features = self.encode_units(self.target_encoder, x1)
-        features = self.encode_units(self.encoder, x0)
+            next_actor_in = self.actor_input(self.encode_units(self.encoder, x1))
+            next_target_in = self.critic_input(self.encode_units(self.target_encoder, x1), target=True)
+        with torch.set_grad_enabled(self.critic_trains_encoder()):
+            features = self.encode_units(self.encoder, x0)
+            critic_in = self.critic_input(features)
+        with torch.no_grad():
+            actor_in = self.actor_input(features)
         metrics = self.sac.critic_step(
-            features,
+            critic_in,
             batch.actions[:, 0],
             batch.rewards[:, 0],
             batch.discounts[:, 0],
-            next_features,
-            next_target_features,
+            next_actor_in,
+            next_target_in,
             self.generator,
         )
         # The released code's actor sees the features of x0 from before the critic's update.
-        metrics |= self.sac.actor_and_alpha_step(features, self.generator)
+        metrics |= self.sac.actor_and_alpha_step(actor_in, self.generator, critic_features=critic_in)
         self.sac.update_target_critic()
-        ema_update_(self.target_encoder, self.encoder, self.cfg.tau)
+        self.update_target_encoders()
         return metrics
 
     def update(self, batch: Batch) -> Metrics:

@@ -191,7 +191,9 @@ def test_actor_step_sees_the_features_from_before_the_critic_update(batch, monke
     seen = []
     step = agent.sac.actor_and_alpha_step
     monkeypatch.setattr(
-        agent.sac, "actor_and_alpha_step", lambda f, g: seen.append(f.detach().clone()) or step(f, g)
+        agent.sac,
+        "actor_and_alpha_step",
+        lambda f, g, **kw: seen.append(f.detach().clone()) or step(f, g, **kw),
     )
     agent.sac_step(window, batch)
     with torch.no_grad():
