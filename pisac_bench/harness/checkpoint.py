@@ -29,6 +29,7 @@ from pisac_bench.harness.records import atomic_write_json
 __all__ = [
     "CheckpointError",
     "LoopState",
+    "METRIC_COUNTERS",
     "has_checkpoint",
     "load_checkpoint",
     "restore_run",
@@ -36,6 +37,10 @@ __all__ = [
     "save_run",
     "state_sha256",
 ]
+
+
+#: The counters that go with each metrics line, in their order there.
+METRIC_COUNTERS = ("updates", "pretrain_updates", "agent_steps", "env_steps")
 
 
 class CheckpointError(ValueError):
@@ -55,13 +60,8 @@ class LoopState:
     next_checkpoint_env_steps: int = 0
 
     def counters(self) -> dict[str, int]:
-        """The counters that go with each metrics line."""
-        return {
-            "updates": self.updates,
-            "pretrain_updates": self.pretrain_updates,
-            "agent_steps": self.agent_steps,
-            "env_steps": self.env_steps,
-        }
+        """The counters that go with each metrics line (:data:`METRIC_COUNTERS`)."""
+        return {name: getattr(self, name) for name in METRIC_COUNTERS}
 
 
 def _sha256(path: Path) -> str:

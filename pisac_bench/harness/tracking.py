@@ -17,12 +17,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from pisac_bench.harness.checkpoint import METRIC_COUNTERS
 from pisac_bench.harness.record_types import MetricLine
 
 __all__ = ["MetricTracking", "format_tracking", "metric_tracking"]
-
-#: Counters of a metrics line; every other key is a metric.
-COUNTERS = ("updates", "pretrain_updates", "agent_steps", "env_steps")
 
 
 @dataclass(frozen=True)
@@ -83,8 +81,8 @@ def metric_tracking(
             "or --metrics-every-updates?)"
         )
     names = sorted(
-        {k for key in common for k in windows_a[key] if k not in COUNTERS}
-        & {k for key in common for k in windows_b[key] if k not in COUNTERS}
+        {k for key in common for k in windows_a[key] if k not in METRIC_COUNTERS}
+        & {k for key in common for k in windows_b[key] if k not in METRIC_COUNTERS}
     )
     rows = []
     for name in names:

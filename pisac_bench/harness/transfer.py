@@ -63,8 +63,8 @@ def check_target(config: RunConfig) -> None:
         )
 
 
-def check_source(config: RunConfig) -> ConfigRecord:
-    """The source run's ``config.json``, once it is known to be a usable source for ``config``.
+def check_source(config: RunConfig) -> tuple[RunRecord, ConfigRecord]:
+    """The source run's record and ``config.json``, once it is known to be a usable source.
 
     Raises:
         ValueError: no run record or checkpoint there, a source agent without an observation-only
@@ -93,7 +93,7 @@ def check_source(config: RunConfig) -> ConfigRecord:
             f"{where}: the source has no checkpoint ({record.checkpoint_dir}); its representation "
             "is in the checkpoint, which stays on the machine that trained it (never committed)"
         )
-    return source
+    return record, source
 
 
 def load_source_representation(config: RunConfig, agent: Any) -> dict[str, Any]:
@@ -107,8 +107,7 @@ def load_source_representation(config: RunConfig, agent: Any) -> dict[str, Any]:
             observation shapes or encoder sizes); the agent is left as it was.
         CheckpointError: the source's checkpoint is damaged.
     """
-    source = check_source(config)
-    record = RunRecord(Path(config.init_representation or ""))
+    record, source = check_source(config)
     state, _ = load_checkpoint(record.checkpoint_dir)
     try:
         frozen = agent.load_representation(state["agent"])

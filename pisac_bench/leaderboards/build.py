@@ -260,16 +260,6 @@ def merge_entries(
                 f"({wanted['hash']}): protocols cannot be mixed",
             )
         )
-    for i, entry in enumerate(entries):
-        given = entry["provenance"].get("protocol_hash")
-        if entry["provenance"]["kind"] == "measured" and given != data["protocol"]["hash"]:
-            problems.append(
-                LeaderboardProblem(
-                    f"new entry {i}",
-                    f"protocol hash {given} is not the file's {data['protocol']['hash']} "
-                    f"({file_protocol(data)}): build it into a leaderboard of its own protocol",
-                )
-            )
     merged_entries = list(data["entries"])
     existing = {entry_key(e): i for i, e in enumerate(merged_entries)}
     for entry in entries:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from pisac_bench.harness.records import atomic_write_text
+from pisac_bench.tasks import PROTOCOLS
 
 __all__ = ["add_leaderboard_parser"]
 
@@ -41,10 +42,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
         write_leaderboard,
     )
     from pisac_bench.leaderboards.validate import load_leaderboard
-    from pisac_bench.tasks import DEFAULT_PROTOCOL, task_table
+    from pisac_bench.tasks import DEFAULT_PROTOCOL
 
     out = Path(args.output)
-    task_table(args.protocol or DEFAULT_PROTOCOL)  # an unknown protocol is refused here
     if out.exists():
         base = load_leaderboard(out)
         if args.protocol and args.protocol != file_protocol(base):
@@ -295,6 +295,7 @@ def add_leaderboard_parser(sub: Any) -> None:
     p.add_argument(
         "--protocol",
         default=None,
+        choices=list(PROTOCOLS),
         help="the protocol of a new file: pisac (default) or representation; runs of another "
         "protocol are refused (an existing file keeps its own)",
     )
