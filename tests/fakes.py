@@ -12,11 +12,14 @@ depend on the state and the action, so a policy's returns depend on what it lear
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 
 import numpy as np
 from gymnasium import spaces
 
+from pisac_bench.harness.config import RunConfig
+from pisac_bench.replay import ReplayBuffer
 from pisac_bench.wrappers import resolve_env_settings
 
 EPISODE_ENV_STEPS = 1000
@@ -98,3 +101,36 @@ class FakeEnv:
 def make_fake_env(task: str, *, obs: str = "pixels", seed: int | None = None, **overrides) -> FakeEnv:
     """A :class:`FakeEnv`, built as ``make_env`` builds a real one."""
     return FakeEnv(task, obs=obs, seed=seed, **overrides)
+
+
+def random_pixel_batch(batch_size: int, window_agent_steps: int, seed: int, steps: int = 60):
+    """A :class:`~pisac_bench.replay.Batch` of windows from one episode of random ``(9, 84, 84)``
+    stacks and 2-d actions (``steps`` agent steps drawn from ``seed``), for agent updates."""
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer((3, 84, 84), np.uint8, 2, 200, frame_stack=3, seed=0)
+    buf.add_reset(rng.integers(0, 256, (9, 84, 84), dtype=np.uint8))
+    for _ in range(steps):
+        frame = rng.integers(0, 256, (9, 84, 84), dtype=np.uint8)
+        buf.add_step(rng.uniform(-1, 1, 2), rng.uniform(), False, frame)
+    return buf.sample(batch_size, window_agent_steps)
+
+
+def short_representation_run(agent: str, task: str, **changes):
+    """A 1000-env-step run of a Representation PI-SAC agent under the representation protocol on
+    the fake envs: 490 random agent steps, then 10 updates at batch 4 (one per agent step), one
+    evaluation episode at 0 and 1000 env steps, sequential, on the CPU with one torch thread."""
+    base = RunConfig(
+        agent,
+        task,
+        protocol="representation",
+        budget_env_steps=1000,
+        initial_collect_agent_steps=490,
+        updates_per_agent_step=1,
+        eval_every_env_steps=1000,
+        eval_episodes=1,
+        eval_workers=0,
+        agent_config={"batch_size": 4},
+        device="cpu",
+        torch_threads=1,
+    )
+    return dataclasses.replace(base, **changes)

@@ -8,7 +8,7 @@ import torch
 from gymnasium import spaces
 
 from pisac_bench.agents import PISAC, metrics_to_floats
-from pisac_bench.replay import ReplayBuffer
+from tests.fakes import random_pixel_batch
 
 B = 16
 
@@ -32,13 +32,7 @@ def _assert_close_list(got, expected):
 
 @pytest.fixture(scope="module")
 def batch():
-    rng = np.random.default_rng(0)
-    buf = ReplayBuffer((3, 84, 84), np.uint8, 2, 200, frame_stack=3, seed=0)
-    buf.add_reset(rng.integers(0, 256, (9, 84, 84), dtype=np.uint8))
-    for _ in range(60):
-        frame = rng.integers(0, 256, (9, 84, 84), dtype=np.uint8)
-        buf.add_step(rng.uniform(-1, 1, 2), rng.uniform(), False, frame)
-    return buf.sample(B, 5)
+    return random_pixel_batch(B, 5, seed=0)
 
 
 def _agent(**kwargs):

@@ -8,7 +8,7 @@ from pisac_bench.cli import main
 from pisac_bench.harness.config import RunConfig, resolve_run
 from pisac_bench.harness.train import train
 from pisac_bench.tasks import protocol_hash
-from tests.fakes import make_fake_env
+from tests.fakes import make_fake_env, short_representation_run
 
 AGENT = "tests.agents.custom_agents:RandomStateAgent"
 
@@ -48,20 +48,7 @@ def test_identity_keeps_older_records_and_names_a_variant():
 
 
 def test_a_pisac_agent_asks_no_pretraining_under_the_variant(tmp_path):
-    config = RunConfig(
-        "pisac-rep-both",
-        "cartpole-swingup",
-        protocol="representation",
-        budget_env_steps=1000,
-        initial_collect_agent_steps=490,
-        updates_per_agent_step=1,
-        eval_every_env_steps=1000,
-        eval_episodes=1,
-        eval_workers=0,
-        agent_config={"batch_size": 4},
-        device="cpu",
-        torch_threads=1,
-    )
+    config = short_representation_run("pisac-rep-both", "cartpole-swingup")
     summary = train(config, tmp_path / "run", progress=False, env_factory=make_fake_env)
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["protocol"] == {

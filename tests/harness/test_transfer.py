@@ -5,7 +5,6 @@ representation protocol (action repeat 2): cartpole-balance as the source, cartp
 target, as in the paper's transfer experiment.
 """
 
-import dataclasses
 import json
 import re
 import shutil
@@ -17,29 +16,14 @@ import torch
 from pisac_bench.agents import make_agent
 from pisac_bench.cli import main
 from pisac_bench.harness.checkpoint import load_checkpoint, save_checkpoint, state_sha256
-from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.train import train
-from tests.fakes import make_fake_env
+from tests.fakes import make_fake_env, short_representation_run
 
 FROZEN = ["encoder", "target_encoder", "forward_head", "critic_forward_head", "target_critic_head"]
 
 
 def _config(task, **changes):
-    base = RunConfig(
-        "pisac-rep-both",
-        task,
-        protocol="representation",
-        budget_env_steps=1000,
-        initial_collect_agent_steps=490,
-        updates_per_agent_step=1,
-        eval_every_env_steps=1000,
-        eval_episodes=1,
-        eval_workers=0,
-        agent_config={"batch_size": 4},
-        device="cpu",
-        torch_threads=1,
-    )
-    return dataclasses.replace(base, **changes)
+    return short_representation_run("pisac-rep-both", task, **changes)
 
 
 @pytest.fixture(scope="module")
