@@ -12,7 +12,8 @@ Subcommands:
     doctor       check what a (GPU) run needs: torch's CUDA build and the driver, rendering, a compiler
 
 Exit status: 0 done, 1 a run failed (reason in its summary.json; verify: the rerun differs),
-2 bad input, 3 agent error.
+2 bad input, 3 agent error, 130 interrupted (``train``: a first Ctrl-C stops the run at the end of
+its episode, with a checkpoint; a second stops it at once).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from pisac_bench.errors import AgentError
+from pisac_bench.harness.interrupt import RunInterrupted
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
 
 __all__ = ["main"]
@@ -433,6 +435,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AgentError as error:
         print(f"pisac-bench: agent error: {error}", file=sys.stderr)
         return 3
+    except RunInterrupted as stopped:
+        print(f"pisac-bench: {stopped}", file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         print(
             "pisac-bench: interrupted; run the same command again to continue from the last checkpoints",

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import traceback
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import wait
@@ -80,6 +81,9 @@ WORKER_THREAD_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THR
 
 
 def _worker(conn: Any, spec: EnvSpec, env_factory: Callable[..., Any] | None) -> None:
+    # The pool's owner stops its workers; a Ctrl-C at the terminal (sent to the whole process
+    # group) must not kill them under a run that stops at its episode end.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for name, value in WORKER_THREAD_ENV.items():
         os.environ.setdefault(name, value)
     try:

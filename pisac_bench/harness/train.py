@@ -8,7 +8,9 @@ Per run (units in the names):
 4. after any agent step that reaches an evaluation point: ``eval_episodes`` deterministic episodes
    on separate environments with their own seeds (:mod:`pisac_bench.harness.run_evals`);
 5. at the first episode end after every ``checkpoint_every_env_steps`` (and at the end): a
-   checkpoint, from which a killed run continues exactly (CPU, fixed seed).
+   checkpoint, from which a killed run continues exactly (CPU, fixed seed);
+6. at the episode end after a first Ctrl-C, or the last one before ``max_wall_s``: a checkpoint,
+   and a stop (:mod:`pisac_bench.harness.interrupt`).
 
 Beside it: ``resume`` (the rule), ``run_setup`` (wiring), ``checkpoint``, ``records``, ``progress``.
 """
@@ -30,6 +32,7 @@ from pisac_bench.harness.checkpoint import (
     state_sha256,
 )
 from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.interrupt import RunInterrupted, StopRequest, stop_at_episode_end_on_sigint
 from pisac_bench.harness.progress import (
     PROGRESS_MODES,
     ProgressReporter,
@@ -60,6 +63,7 @@ class _Session:
         self.clock = RunClock(run.config.max_wall_s)
         self.reporter = ProgressReporter(mode, run.name, run.config.budget_env_steps, run.loop.env_steps)
         self.saved_at_env_steps = -1
+        self.stop = StopRequest()
 
     def summary(self, status: str, reason: str | None = None) -> RunSummary:
         return run_summary(self.run, status, self.clock.summary_fields(), reason)
@@ -141,9 +145,15 @@ class _Session:
                 while loop.next_checkpoint_env_steps <= loop.env_steps:
                     loop.next_checkpoint_env_steps += run.config.checkpoint_every_env_steps
                 self.checkpoint()
-            if self.clock.episode_ended() and done and not at_end:
+            limit_reached = self.clock.episode_ended()
+            if done and not at_end and (limit_reached or self.stop.requested):
                 if loop.env_steps != self.saved_at_env_steps:
                     self.checkpoint()
+                if self.stop.requested:
+                    raise RunInterrupted(
+                        f"{run.name}: stopped after Ctrl-C at an episode end, {loop.env_steps} env "
+                        "steps, with a checkpoint; run the same command again to continue"
+                    )
                 return self.clock.stop_reason(loop.env_steps)
         self.metrics.flush(loop.counters())
         return None
@@ -247,7 +257,8 @@ def train(
     run = build_run(config, Path(run_dir), env_factory)
     try:
         session = _open(run, record, plan, mode)
-        stopped = _train_to_end(session)
+        with stop_at_episode_end_on_sigint(session.stop, run.name):
+            stopped = _train_to_end(session)
         record.write_evals(run.evals)
         record.write_metrics(session.metrics.lines)
         summary = session.summary("running" if stopped else "finished", stopped)
