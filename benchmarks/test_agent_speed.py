@@ -144,6 +144,22 @@ def test_update_time(benchmark, name, precision, pixel_buffer, state_buffer):
     benchmark.pedantic(_update, args=(agent, batch), rounds=rounds, iterations=1)
 
 
+@pytest.mark.parametrize("precision", ["fp32", "bf16-cl-compiled"])
+def test_pretrain_update_time(benchmark, precision, pixel_buffer):
+    """PI-SAC's CEB-only pre-training step (5000 of them before its first SAC update)."""
+    benchmark.group = "pretrain-pisac"
+    agent = _agent("pisac", precision)
+    batch = pixel_buffer.sample(BATCH, agent.window_agent_steps)
+
+    def pretrain():
+        metrics_to_floats(agent.pretrain_update(batch))
+
+    pretrain()  # warm-up (and compilation)
+    benchmark.pedantic(pretrain, rounds=5, iterations=1)
+    median_s = benchmark.stats.stats.median
+    print(f"\npisac {precision}: CEB pre-training update {median_s:.3f} s (median of 5)")
+
+
 def _median_s(fn, rounds):
     fn()
     times = []

@@ -5,8 +5,11 @@ Run: ``pytest benchmarks/test_harness_speed.py -o addopts= --benchmark-only -s``
 
 Training agent steps/s is what the run summary reports (``train_agent_steps_per_s_this_session``):
 act → env step (action repeat 4, one render for pixels) → store → the task's 2 gradient steps at batch
-256, timed over the agent steps after the random collection, evaluations excluded. Pre-training is
-switched off (``pretrain_updates=0``) so the benchmark times the steady-state loop only.
+256, evaluations excluded. Each case trains a run through its random collection and a warm-up of
+agent steps (the first updates compile kernels and grow the allocator's heap), then extends the same
+run, in the same process, by the timed agent steps: the extension's session rate is the figure.
+Pre-training is switched off (``pretrain_updates=0``) so the benchmark times the steady-state loop
+(``benchmarks/test_agent_speed.py`` times PI-SAC's CEB pre-training step on its own).
 """
 
 import statistics
@@ -24,32 +27,24 @@ from pisac_bench.wrappers import make_env
 
 TASK = "cartpole-swingup"
 COLLECT_AGENT_STEPS = 300
-#: (agent, agent options, training agent steps timed)
+WARMUP_AGENT_STEPS = 10
+FASTEST = {"bf16": True, "channels_last": True, "compile_encoder": True}
+#: (agent, agent options, training agent steps timed after the warm-up)
 CASES = {
     "state-sac": ("state-sac", {}, 1000),
-    "sac-fp32": ("sac", {}, 10),
-    "sac-bf16-cl": ("sac", {"bf16": True, "channels_last": True}, 10),
-    "pisac-fp32": ("pisac", {}, 6),
-    "pisac-bf16-cl": ("pisac", {"bf16": True, "channels_last": True}, 6),
-    # The first update compiles unless an earlier test of this process (or inductor's disk cache)
-    # has the kernels: time more agent steps.
-    "sac-bf16-cl-compiled": ("sac", {"bf16": True, "channels_last": True, "compile_encoder": True}, 20),
-    "pisac-bf16-cl-compiled": (
-        "pisac",
-        {"bf16": True, "channels_last": True, "compile_encoder": True},
-        12,
-    ),
+    "sac-fp32": ("sac", {}, 50),
+    "sac-fastest": ("sac", FASTEST, 50),
+    "pisac-fp32": ("pisac", {}, 50),
+    "pisac-fastest": ("pisac", FASTEST, 50),
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_train_agent_steps_per_s(benchmark, case, tmp_path):
-    agent, options, agent_steps = CASES[case]
-    config = RunConfig(
+def _config(agent: str, options: dict, training_agent_steps: int, **overrides) -> RunConfig:
+    settings = dict(
         agent=agent,
         task=TASK,
         seed=0,
-        budget_env_steps=(COLLECT_AGENT_STEPS + agent_steps) * 4,
+        budget_env_steps=(COLLECT_AGENT_STEPS + training_agent_steps) * 4,
         device="cpu",
         agent_config=options,
         initial_collect_agent_steps=COLLECT_AGENT_STEPS,
@@ -59,16 +54,31 @@ def test_train_agent_steps_per_s(benchmark, case, tmp_path):
         eval_workers=0,
         checkpoint_every_env_steps=10**9,
     )
+    settings.update(overrides)
+    return RunConfig(**settings)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_train_agent_steps_per_s(benchmark, case, tmp_path):
+    agent, options, agent_steps = CASES[case]
+    run_dir = tmp_path / "run"
+    train(_config(agent, options, WARMUP_AGENT_STEPS), run_dir, progress=False)
+    extended = _config(agent, options, WARMUP_AGENT_STEPS + agent_steps)
     summaries = []
 
     def run():
-        summaries.append(train(config, tmp_path / f"run{len(summaries)}", progress=False))
+        summaries.append(train(extended, run_dir, progress=False))
 
     benchmark.pedantic(run, rounds=1, iterations=1)
-    rate = summaries[0]["train_agent_steps_per_s_this_session"]
+    summary = summaries[0]
+    assert summary["env_steps"] == extended.budget_env_steps
+    rate = summary["train_agent_steps_per_s_this_session"]
     benchmark.extra_info["train_agent_steps_per_s"] = rate
     benchmark.extra_info["train_env_steps_per_s"] = rate * 4
-    print(f"\n{case}: {rate:.3g} training agent steps/s = {rate * 4:.3g} env steps/s")
+    print(
+        f"\n{case}: {rate:.3g} training agent steps/s = {rate * 4:.3g} env steps/s "
+        f"over {agent_steps} agent steps after {WARMUP_AGENT_STEPS} of warm-up"
+    )
 
 
 def test_parallel_over_sequential_evaluation(benchmark):
