@@ -16,7 +16,7 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["RunInterrupted", "StopRequest", "stop_at_episode_end_on_sigint"]
+__all__ = ["RunInterrupted", "StopRequest", "sigint_stops_at_once", "stop_at_episode_end_on_sigint"]
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -55,6 +55,27 @@ def stop_at_episode_end_on_sigint(request: StopRequest, run_name: str) -> Iterat
         )
 
     previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def sigint_stops_at_once() -> Iterator[None]:
+    """While inside (main thread): Ctrl-C raises KeyboardInterrupt at once, also inside ``train``.
+
+    For runs whose record is thrown away (``verify``'s rerun in a temporary directory), where a
+    checkpoint at the episode end would be kept for nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def at_once(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, at_once)
     try:
         yield
     finally:

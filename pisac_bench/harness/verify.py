@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.interrupt import sigint_stops_at_once
 from pisac_bench.harness.record_types import EvalEntry
 from pisac_bench.harness.records import RunRecord, RunRecordError
 from pisac_bench.harness.run_setup import EnvFactory, package_versions
@@ -119,7 +120,7 @@ def verify_run(
     record = RunRecord(run_dir)
     config = verification_config(record, env_steps)
     saved = record.config()
-    with tempfile.TemporaryDirectory(prefix="pisac-bench-verify-") as work:
+    with tempfile.TemporaryDirectory(prefix="pisac-bench-verify-") as work, sigint_stops_at_once():
         rerun_dir = Path(work) / "run"
         train(config, rerun_dir, progress=False, env_factory=env_factory)
         rerun = RunRecord(rerun_dir)

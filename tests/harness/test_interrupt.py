@@ -19,6 +19,7 @@ from pisac_bench.harness.evaluation import EvalWorkerPool
 from pisac_bench.harness.interrupt import RunInterrupted
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.train import train
+from pisac_bench.harness.verify import verify_run
 from tests.fakes import FakeEnv, make_fake_env
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -102,6 +103,16 @@ def test_ctrl_c_in_the_last_episode_lets_the_run_finish(tmp_path):
     config = dataclasses.replace(CONFIG, budget_env_steps=2000)
     summary = train(config, tmp_path / "run", env_factory=_ctrl_c_at(300))  # 2000 env steps at 500
     assert summary["status"] == "finished" and summary["env_steps"] == 2000
+
+
+def test_verify_stops_its_rerun_at_once(tmp_path):
+    """``verify`` throws its rerun away: a Ctrl-C there stops at once, with no checkpoint kept."""
+    run_dir = tmp_path / "run"
+    train(CONFIG, run_dir, env_factory=make_fake_env)
+    with pytest.raises(KeyboardInterrupt) as raised:
+        verify_run(run_dir, env_factory=_ctrl_c_at(300))
+    assert not isinstance(raised.value, RunInterrupted)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_a_callers_sigint_handler_is_left_alone(tmp_path):
