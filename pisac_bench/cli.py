@@ -190,13 +190,16 @@ def _write_report(
     reference_file: str | None = None,
     reference_agents: Sequence[str] = (),
 ) -> None:
-    """Print the milestone report of ``run_paths``; with ``out``, write report.md and the curves.
+    """Print the milestone report of ``run_paths``; with ``out``, write it and the curves.
+
+    The curves: per task the learning curves and the training metrics' curves.
 
     ``reference_file`` (a leaderboard): the reported scores of ``reference_agents`` beside the runs.
 
     ``random_episodes`` > 0 measures the random policy on each task for the baseline column/line.
     """
     from pisac_bench.harness.baselines import random_policy_returns
+    from pisac_bench.harness.metric_plots import plot_training_metrics
     from pisac_bench.harness.report import (
         format_report,
         load_runs,
@@ -225,6 +228,8 @@ def _write_report(
         print(f"report: {out / 'report.md'}")
         for path in plot_learning_curves(runs, out, random_returns, references):
             print(f"learning curve: {path}")
+        for path, _ in plot_training_metrics(runs, out):
+            print(f"training metrics: {path}")
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
@@ -363,7 +368,10 @@ def _add_record_commands(sub: Any) -> None:
     p = sub.add_parser("report", help="milestone table and learning curves of run records")
     p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
     p.add_argument(
-        "--out", default=None, help="write report.md and one learning-curve PNG per task here"
+        "--out",
+        default=None,
+        help="write report.md and, per task, the learning curves (TASK.png) and the training "
+        "metrics' curves (TASK-training.png: losses, temperature, entropy, CEB bounds) here",
     )
     p.add_argument(
         "--random-episodes",
