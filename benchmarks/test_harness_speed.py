@@ -20,8 +20,10 @@ import pytest
 
 from pisac_bench.agents import make_agent
 from pisac_bench.agents.checks import checked_act
+from pisac_bench.agents.device import torch_threads_while
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.evaluation import EvalWorkerPool, evaluate_sequential
+from pisac_bench.harness.run_evals import EVAL_ACT_TORCH_THREADS
 from pisac_bench.harness.train import train
 from pisac_bench.wrappers import make_env
 
@@ -90,19 +92,21 @@ def test_parallel_over_sequential_evaluation(benchmark):
         return checked_act(agent, obs, explore=False, action_space=env.action_space)
 
     seeds = [11, 12, 13, 14]
-    started = time.perf_counter()
-    sequential = evaluate_sequential(env, policy, seeds)
-    sequential_s = time.perf_counter() - started
     pool = EvalWorkerPool((TASK, "pixels", {}), workers=2)
     try:
-        times, results = [], []
+        # As the harness evaluates: the policy acts with EVAL_ACT_TORCH_THREADS, sequential or not.
+        with torch_threads_while(EVAL_ACT_TORCH_THREADS):
+            started = time.perf_counter()
+            sequential = evaluate_sequential(env, policy, seeds)
+            sequential_s = time.perf_counter() - started
+            times, results = [], []
 
-        def parallel():
-            t = time.perf_counter()
-            results.append(pool.evaluate(policy, seeds))
-            times.append(time.perf_counter() - t)
+            def parallel():
+                t = time.perf_counter()
+                results.append(pool.evaluate(policy, seeds))
+                times.append(time.perf_counter() - t)
 
-        benchmark.pedantic(parallel, rounds=2, iterations=1)
+            benchmark.pedantic(parallel, rounds=2, iterations=1)
     finally:
         pool.close()
     assert all(np.array_equal(r, sequential) for r in results)

@@ -6,10 +6,17 @@ import contextlib
 import ctypes
 import ctypes.util
 import sys
+from collections.abc import Iterator
 
 import torch
 
-__all__ = ["autocast", "resolve_device", "torch_threads", "tune_cpu_allocator"]
+__all__ = [
+    "autocast",
+    "resolve_device",
+    "torch_threads",
+    "torch_threads_while",
+    "tune_cpu_allocator",
+]
 
 
 def resolve_device(device: str | torch.device | None = None) -> torch.device:
@@ -51,6 +58,25 @@ def torch_threads(threads: int | None = None) -> int:
     if threads is not None:
         torch.set_num_threads(int(threads))
     return torch.get_num_threads()
+
+
+@contextlib.contextmanager
+def torch_threads_while(threads: int) -> Iterator[int]:
+    """Inside: torch's intra-op thread count set to ``threads``; after: what it was.
+
+    >>> before = torch.get_num_threads()
+    >>> with torch_threads_while(1):
+    ...     torch.get_num_threads()
+    1
+    >>> torch.get_num_threads() == before
+    True
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(threads))
+    try:
+        yield int(threads)
+    finally:
+        torch.set_num_threads(before)
 
 
 def autocast(device: torch.device, bf16: bool) -> contextlib.AbstractContextManager:

@@ -2,8 +2,9 @@
 
 Episodes run sequentially in this process, or in parallel in worker processes that each hold one
 environment (started with ``forkserver`` or ``spawn``, never ``fork``: dm_control rendering under EGL
-or OSMesa hangs in forked children). The agent stays in this process; workers only step and render,
-in lock step, so several frames render at once. Each episode's seed fixes its initial state and the
+or OSMesa hangs in forked children). The agent stays in this process (and acts with one torch
+thread, :data:`~pisac_bench.harness.run_evals.EVAL_ACT_TORCH_THREADS`); workers only step and render,
+so several frames render at once. Each episode's seed fixes its initial state and the
 policy is deterministic, so parallel and sequential evaluation give the same returns.
 
 Each worker renders with one thread (Mesa llvmpipe's ``LP_NUM_THREADS=1``, and one OpenMP/MKL thread
@@ -93,7 +94,10 @@ def _worker(conn: Any, spec: EnvSpec, env_factory: Callable[..., Any] | None) ->
         return
     conn.send(("ready", None))
     while True:
-        command, payload = conn.recv()
+        try:
+            command, payload = conn.recv()
+        except (EOFError, OSError):  # the owner is gone (killed): nothing to report to
+            return
         try:
             if command == "reset":
                 obs, _ = env.reset(seed=payload)

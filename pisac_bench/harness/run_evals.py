@@ -14,6 +14,7 @@ import numpy as np
 
 from pisac_bench import seeding
 from pisac_bench.agents.checks import checked_act
+from pisac_bench.agents.device import torch_threads_while
 from pisac_bench.harness.checkpoint import LoopState
 from pisac_bench.harness.evaluation import (
     EnvSpec,
@@ -25,7 +26,15 @@ from pisac_bench.harness.record_types import EvalEntry
 from pisac_bench.harness.schedule import EvalSchedule
 from pisac_bench.harness.video import record_episode_video, video_path
 
-__all__ = ["RunEvaluator", "check_video_points"]
+__all__ = ["EVAL_ACT_TORCH_THREADS", "RunEvaluator", "check_video_points"]
+
+#: torch threads the policy acts with during evaluations (restored after). An action is a batch of
+#: one, which gains nothing from more threads (2.2 ms a pixel action with 1 or 2), and torch threads
+#: that share the cores with rendering workers stall each other: with 2 threads beside 2 workers on
+#: 2 cores a pixel evaluation was no faster than sequential (0.98-1.04x; 1.31-1.55x with 1 thread).
+#: It also makes an evaluation of given weights independent of ``torch_threads`` (a pixel action's
+#: last bits depend on the thread count; the trained weights still do).
+EVAL_ACT_TORCH_THREADS = 1
 
 
 def check_video_points(points: Any, schedule: EvalSchedule) -> frozenset[int]:
@@ -95,12 +104,14 @@ class RunEvaluator:
         def policy(obs: np.ndarray) -> np.ndarray:
             return checked_act(agent, obs, explore=False, action_space=action_space)
 
-        if self.workers > 0:
-            if self._pool is None:
-                self._pool = EvalWorkerPool(self.env_spec, self.workers, self.env_factory)
-            returns = self._pool.evaluate(policy, seeds)
-        else:
-            returns = evaluate_sequential(self._local_env(), policy, seeds)
+        with torch_threads_while(EVAL_ACT_TORCH_THREADS):
+            if self.workers > 0:
+                if self._pool is None:
+                    self._pool = EvalWorkerPool(self.env_spec, self.workers, self.env_factory)
+                returns = self._pool.evaluate(policy, seeds)
+            else:
+                returns = evaluate_sequential(self._local_env(), policy, seeds)
+            video = self._video(policy, seeds[0], loop.env_steps)
         env_steps = loop.env_steps
         entry: EvalEntry = {
             "env_steps": env_steps,
@@ -110,12 +121,17 @@ class RunEvaluator:
             "mean_return": float(np.mean(returns)),
             "milestone": env_steps in self.schedule.milestones_env_steps(),
         }
-        if env_steps in self.video_env_steps:
-            path = video_path(self.run_dir, env_steps)
-            video_return, _ = record_episode_video(self._local_env(), policy, seeds[0], path)
-            entry["video"] = str(path.relative_to(self.run_dir))
-            entry["video_return"] = video_return
+        if video is not None:
+            entry["video"], entry["video_return"] = video
         return entry
+
+    def _video(self, policy: Any, seed: int, env_steps: int) -> tuple[str, float] | None:
+        """At a video point: the MP4 of an episode from ``seed``; its path (in the run) and return."""
+        if env_steps not in self.video_env_steps:
+            return None
+        path = video_path(self.run_dir, env_steps)
+        video_return, _ = record_episode_video(self._local_env(), policy, seed, path)
+        return str(path.relative_to(self.run_dir)), video_return
 
     def close(self) -> None:
         """Stop the workers and close the local env."""

@@ -117,3 +117,16 @@ class BrokenConstructorAgent(RandomStateAgent):
 
     def __init__(self, observation_space, action_space, *, seed, device):
         raise RuntimeError("out of GPU memory")
+
+
+class ThreadCountingAgent(RandomStateAgent):
+    """Records torch's thread count at each act, by mode, in the class's ``seen``."""
+
+    seen: dict = {}
+
+    def act(self, obs, *, explore):
+        import torch
+
+        mode = "explore" if explore else "evaluate"
+        ThreadCountingAgent.seen.setdefault(mode, set()).add(torch.get_num_threads())
+        return super().act(obs, explore=explore)

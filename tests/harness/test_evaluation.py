@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from pisac_bench.agents import make_agent
 from pisac_bench.harness.evaluation import (
@@ -51,6 +52,16 @@ def test_worker_env_error_is_reported():
         EvalWorkerPool(("cheetah-sprint", "states", {}), workers=1)
 
 
+def test_a_worker_whose_owner_is_gone_exits_quietly():
+    """Its owner killed (here: its end of the pipe closed), a worker exits with status 0 instead of
+    printing a traceback of the EOFError."""
+    pool = EvalWorkerPool(("cartpole-swingup", "states", {}), workers=1, env_factory=make_fake_env)
+    (proc,) = pool._procs
+    pool._conns[0].close()
+    proc.join(timeout=30)
+    assert proc.exitcode == 0
+
+
 def test_state_parallel_equals_sequential():
     spec = ("reacher-easy", "states", {})
     env = make_env(spec[0], obs=spec[1])
@@ -62,3 +73,29 @@ def test_state_parallel_equals_sequential():
     seeds = [11, 12, 13, 14]
     with EvalWorkerPool(spec, workers=2) as pool:
         assert pool.evaluate(policy, seeds) == evaluate_sequential(env, policy, seeds)
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_evaluations_act_with_one_torch_thread(workers, tmp_path):
+    """A run with 2 torch threads explores with 2 and evaluates with 1 (sequential or with workers),
+    then gets its 2 back."""
+    from pisac_bench.harness.config import RunConfig
+    from pisac_bench.harness.run_evals import EVAL_ACT_TORCH_THREADS
+    from pisac_bench.harness.train import train
+    from tests.agents.custom_agents import ThreadCountingAgent
+
+    ThreadCountingAgent.seen.clear()
+    config = RunConfig(
+        agent="tests.agents.custom_agents:ThreadCountingAgent",
+        task="cartpole-swingup",
+        seed=0,
+        budget_env_steps=2000,
+        initial_collect_agent_steps=100,
+        eval_episodes=2,
+        eval_workers=workers,
+        torch_threads=2,
+    )
+    train(config, tmp_path / "run", env_factory=make_fake_env, progress=False)
+    assert EVAL_ACT_TORCH_THREADS == 1
+    assert ThreadCountingAgent.seen == {"explore": {2}, "evaluate": {1}}
+    assert torch.get_num_threads() == 2
