@@ -10,7 +10,8 @@ policy is deterministic, so parallel and sequential evaluation give the same ret
 Each worker renders with one thread (Mesa llvmpipe's ``LP_NUM_THREADS=1``, and one OpenMP/MKL thread
 for any library that would start a pool), unless the user set those variables: workers that each
 started a pool of one thread per core got in each other's way (2 workers on 2 cores were 1.09x
-faster than sequential; with one thread each and pipelining, 1.2-1.7x, see benchmarks/README.md).
+faster than sequential; with one render thread each, pipelining and the policy acting with one torch
+thread, 1.3-1.55x, against a bound of 1.64x set by the renderer: see benchmarks/README.md).
 """
 
 from __future__ import annotations
