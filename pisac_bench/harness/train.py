@@ -150,10 +150,12 @@ class _Session:
                 if loop.env_steps != self.saved_at_env_steps:
                     self.checkpoint()
                 if self.stop.requested:
-                    raise RunInterrupted(
-                        f"{run.name}: stopped after Ctrl-C at an episode end, {loop.env_steps} env "
-                        "steps, with a checkpoint; run the same command again to continue"
+                    reason = (
+                        f"stopped after Ctrl-C at an episode end, {loop.env_steps} env steps, with a "
+                        "checkpoint; run the same command again to continue"
                     )
+                    self.record.write_summary(self.summary("running", reason))
+                    raise RunInterrupted(f"{run.name}: {reason}")
                 return self.clock.stop_reason(loop.env_steps)
         self.metrics.flush(loop.counters())
         return None

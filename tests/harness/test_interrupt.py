@@ -79,6 +79,7 @@ def test_first_ctrl_c_stops_at_the_episode_end_and_resumes_exactly(tmp_path):
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     summary = record.summary()
     assert summary["status"] == "running" and summary["env_steps"] == 2000
+    assert summary["reason"].startswith("stopped after Ctrl-C at an episode end, 2000 env steps")
     assert record.checkpoint_dir.is_dir()
     assert [e["env_steps"] for e in record.evals()] == [0, 1000, 2000]
     assert [m["env_steps"] for m in record.metrics()][-1] <= 2000
