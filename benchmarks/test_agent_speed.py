@@ -62,6 +62,10 @@ PRECISIONS = {
     "bf16-cl-compiled": {"bf16": True, "channels_last": True, "compile_encoder": True},
 }
 ENCODER_ONLY = ("channels_last", "compile_encoder")
+#: Updates before an update is timed against its floor: the first ones of a process are slower
+#: while glibc's heap grows to the update's working set (page faults), which a training run's
+#: 48,000 updates do not see.
+WARMUP_UPDATES = 3
 
 
 def _agent(name, precision):
@@ -177,7 +181,8 @@ def test_update_over_convolution_floor(benchmark, name, precision, pixel_buffer)
     benchmark.group = f"floor-{name}"
     agent = _agent(name, precision)
     batch = pixel_buffer.sample(BATCH, agent.window_agent_steps)
-    _update(agent, batch)  # warm-up (and compilation)
+    for _ in range(WARMUP_UPDATES):  # compilation, and the heap grown to the update's working set
+        _update(agent, batch)
     passes = _recorded_convolutions(agent, batch)
     floor = _conv_floor(passes, autocast_bf16=agent.cfg.bf16)
     update_s = _median_s(lambda: _update(agent, batch), rounds=5)
