@@ -24,6 +24,15 @@ from tests.fakes import FakeEnv, make_fake_env
 
 ROOT = Path(__file__).resolve().parents[2]
 
+
+@pytest.fixture(autouse=True)
+def _sigint_as_at_a_terminal():
+    """Python's own SIGINT handler, as in an interactive shell: a suite started in the background
+    of a non-interactive shell inherits SIGINT ignored, and so would its subprocesses."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
 # cartpole's action repeat is 4: 250 agent steps an episode of the fake env's 1000 env steps.
 CONFIG = RunConfig(
     agent="state-sac",
