@@ -33,6 +33,7 @@ def _sigint_as_at_a_terminal():
     yield
     signal.signal(signal.SIGINT, previous)
 
+
 # cartpole's action repeat is 4: 250 agent steps an episode of the fake env's 1000 env steps.
 CONFIG = RunConfig(
     agent="state-sac",
