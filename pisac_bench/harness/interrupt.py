@@ -31,14 +31,28 @@ class StopRequest:
 
 
 @contextlib.contextmanager
+def _sigint_handled_by(handler: Any) -> Iterator[None]:
+    """``handler`` as SIGINT's handler while inside, the previous one restored after."""
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _in_main_thread() -> bool:
+    """Signal handlers can only be installed from the main thread."""
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
 def stop_at_episode_end_on_sigint(request: StopRequest, run_name: str) -> Iterator[None]:
     """While inside: the first SIGINT sets ``request.requested``; the second raises KeyboardInterrupt.
 
     Outside the main thread, or where SIGINT has a handler other than Python's default, nothing is
     installed (the default behaviour: KeyboardInterrupt at once).
     """
-    in_main = threading.current_thread() is threading.main_thread()
-    if not in_main or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    if not _in_main_thread() or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         yield
         return
 
@@ -54,11 +68,8 @@ def stop_at_episode_end_on_sigint(request: StopRequest, run_name: str) -> Iterat
             flush=True,
         )
 
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
+    with _sigint_handled_by(handler):
         yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
@@ -68,15 +79,12 @@ def sigint_stops_at_once() -> Iterator[None]:
     For runs whose record is thrown away (``verify``'s rerun in a temporary directory), where a
     checkpoint at the episode end would be kept for nothing.
     """
-    if threading.current_thread() is not threading.main_thread():
+    if not _in_main_thread():
         yield
         return
 
     def at_once(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, at_once)
-    try:
+    with _sigint_handled_by(at_once):
         yield
-    finally:
-        signal.signal(signal.SIGINT, previous)

@@ -16,7 +16,6 @@ from typing import Any
 
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.report import RunData
-from pisac_bench.tasks import DEFAULT_PROTOCOL
 
 __all__ = ["PLOTTED_METRICS", "metric_curve", "plot_training_metrics"]
 
@@ -99,9 +98,7 @@ def plot_training_metrics(runs: Sequence[RunData], out_dir: str | Path) -> list[
         axes.flat[0].legend(fontsize=7, loc="best")
         fig.suptitle(f"{label}: training metrics (windows of updates; pre-training left out)")
         fig.tight_layout()
-        run = members[0][0]
-        name = run.task if run.protocol == DEFAULT_PROTOCOL else f"{run.task}-{run.protocol}"
-        path = out / f"{name}-training.png"
+        path = out / f"{members[0][0].file_stem}-training.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)
         written.append((path, names))

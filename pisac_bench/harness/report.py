@@ -57,6 +57,11 @@ class RunData:
         )
 
     @property
+    def file_stem(self) -> str:
+        """The task as the report's files name it: ``TASK``, or ``TASK-PROTOCOL`` for a variant."""
+        return self.task if self.protocol == DEFAULT_PROTOCOL else f"{self.task}-{self.protocol}"
+
+    @property
     def spec(self) -> TaskSpec | None:
         """The task's row in the run's protocol table (None off the table)."""
         return task_table(self.protocol).get(self.task)
@@ -352,8 +357,7 @@ def plot_learning_curves(
         ax.legend(loc="best", fontsize=8)
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        name = first.task if first.protocol == DEFAULT_PROTOCOL else f"{first.task}-{first.protocol}"
-        path = out / f"{name}.png"
+        path = out / f"{first.file_stem}.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)
         paths.append(path)
