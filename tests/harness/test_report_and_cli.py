@@ -1,5 +1,7 @@
-"""``pisac-bench train`` and ``report`` as a user runs them."""
+"""``pisac-bench train``, ``sweep`` and ``report`` as a user runs them."""
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -20,28 +22,25 @@ FAST = [
 ]  # fmt: skip
 
 
+SWEEP = ["sweep", "--agents", AGENT, "--tasks", "cartpole-swingup", "--seeds", "0", "1"]
+
+
 @pytest.fixture(scope="module")
-def runs_root(tmp_path_factory):
+def sweep_root(tmp_path_factory):
+    """Seed 0 trained by ``train``, then a ``sweep`` of seeds 0 and 1 (which skips seed 0 as
+    finished, trains seed 1 and ends with the report); the root and the sweep's stdout."""
     root = tmp_path_factory.mktemp("runs")
-    for seed in (0, 1):
-        assert (
-            main(
-                [
-                    "train",
-                    "--agent",
-                    AGENT,
-                    "--task",
-                    "cartpole-swingup",
-                    "--seed",
-                    str(seed),
-                    "--root",
-                    str(root),
-                    *FAST,
-                ]
-            )
-            == 0
-        )
-    return root
+    train = ["train", "--agent", AGENT, "--task", "cartpole-swingup", "--seed", "0"]
+    assert main([*train, "--root", str(root), *FAST]) == 0
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main([*SWEEP, "--root", str(root), *FAST[:-2]]) == 0
+    return root, out.getvalue()
+
+
+@pytest.fixture(scope="module")
+def runs_root(sweep_root):
+    return sweep_root[0]
 
 
 def test_train_writes_the_default_run_dir(runs_root, capsys):
@@ -82,15 +81,13 @@ def test_report_cli(runs_root, tmp_path, capsys):
     assert main(["report", str(tmp_path / "nothing")]) == 2
 
 
-def test_sweep_cli_ends_with_the_report(tmp_path, capsys):
-    args = ["sweep", "--agents", AGENT, "--tasks", "cartpole-swingup", "--seeds", "0", "1"]
-    assert main([*args, "--root", str(tmp_path), *FAST[:-2]]) == 0
-    out = capsys.readouterr().out
-    assert "2 of 2 runs done (0 skipped as finished)" in out and "(n=2)" in out
-    assert (tmp_path / "report" / "report.md").read_text().strip() in out
-    assert (tmp_path / "report" / "cartpole-swingup.png").exists()
-    # Re-running skips both runs and reports again.
-    assert main([*args, "--root", str(tmp_path), *FAST[:-2], "--no-report"]) == 0
+def test_sweep_cli_skips_finished_runs_and_ends_with_the_report(sweep_root, capsys):
+    root, out = sweep_root
+    assert "2 of 2 runs done (1 skipped as finished)" in out and "(n=2)" in out
+    assert (root / "report" / "report.md").read_text().strip() in out
+    assert (root / "report" / "cartpole-swingup.png").exists()
+    # Re-running skips both runs; --no-report leaves the report out.
+    assert main([*SWEEP, "--root", str(root), *FAST[:-2], "--no-report"]) == 0
     out = capsys.readouterr().out
     assert "2 of 2 runs done (2 skipped as finished)" in out and "(n=2)" not in out
 
