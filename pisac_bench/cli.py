@@ -115,6 +115,15 @@ def _cmd_check_agent(args: argparse.Namespace) -> int:
     )
     for key, value in sorted(report.last_metrics.items()):
         print(f"  {key} = {value:.6g}")
+    if report.device_findings:
+        print(
+            "on a GPU, these calls in update would wait for the device or make tensors on the "
+            "default device (pass device= to factories; keep values as tensors):"
+        )
+        for finding in report.device_findings:
+            print(f"  {finding}")
+    else:
+        print("device: update reads nothing back to the host and makes no tensor on the default device")
     return 0
 
 

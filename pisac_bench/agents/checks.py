@@ -14,7 +14,14 @@ from pisac_bench.agents.contract import Agent
 from pisac_bench.errors import AgentError
 from pisac_bench.replay import Batch
 
-__all__ = ["AgentError", "checked_act", "checked_update", "metrics_to_floats", "validate_agent_class"]
+__all__ = [
+    "AgentError",
+    "checked_act",
+    "checked_metrics",
+    "checked_update",
+    "metrics_to_floats",
+    "validate_agent_class",
+]
 
 
 def _name(agent: Any) -> str:
@@ -90,7 +97,7 @@ def checked_update(
     """``agent.update`` (or ``pretrain_update``).
 
     With ``read``, the metrics are returned as floats and any non-finite one is an AgentError;
-    without, they are returned as the agent gave them (read them later with metrics_to_floats).
+    without, they are returned as the agent gave them (read them later with :func:`checked_metrics`).
     """
     method = agent.pretrain_update if pretrain else agent.update
     try:
@@ -105,13 +112,24 @@ def checked_update(
         )
     if not read:
         return metrics
+    return checked_metrics(agent, metrics, method.__name__)
+
+
+def checked_metrics(
+    agent: Agent, metrics: Mapping[str, Any], method: str = "update"
+) -> dict[str, float]:
+    """The metrics that ``agent.<method>`` returned, as floats (one host read for all tensors).
+
+    Raises:
+        AgentError: a metric is not a number, or not finite.
+    """
     try:
         values = metrics_to_floats(metrics)
     except (TypeError, ValueError, RuntimeError) as error:
         raise AgentError(
-            f"{_name(agent)}.{method.__name__} returned metrics that are not numbers: {error}"
+            f"{_name(agent)}.{method} returned metrics that are not numbers: {error}"
         ) from error
     bad = {k: v for k, v in values.items() if not math.isfinite(v)}
     if bad:
-        raise AgentError(f"{_name(agent)}.{method.__name__} gave non-finite metrics {bad}")
+        raise AgentError(f"{_name(agent)}.{method} gave non-finite metrics {bad}")
     return values

@@ -4,15 +4,19 @@ It builds the env the agent asks for (``obs_kind``) and the agent through the sa
 (:func:`~pisac_bench.harness.agent_setup.build_agent`: the same constructor arguments, the agent's
 own ``batch_size`` and ``window_agent_steps``), collects random steps into a replay buffer, then
 alternates ``act`` and ``update`` for a few agent steps with every action and metric checked,
-takes one deterministic action, and round-trips ``state_dict``.
+takes one deterministic action, and round-trips ``state_dict``. The updates run under a
+:class:`~pisac_bench.agents.device_audit.DeviceAudit`, so the report also lists the calls in the
+agent's ``update`` that would wait for a GPU or make tensors on the default device, even when the
+check runs on a CPU.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from pisac_bench.agents.checks import AgentError, checked_act, checked_update
+from pisac_bench.agents.checks import AgentError, checked_act, checked_metrics, checked_update
+from pisac_bench.agents.device_audit import DeviceAudit, DeviceFinding
 from pisac_bench.agents.registry import resolve_agent_class
 from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_agent
 from pisac_bench.harness.run_setup import EnvFactory, default_env_factory
@@ -31,6 +35,9 @@ class CheckReport:
     agent_steps: int
     updates: int
     last_metrics: dict[str, float]
+    #: Calls in ``update`` that a GPU run would pay for (host reads, data-dependent shapes,
+    #: tensors made on the default device); empty for a device-clean update.
+    device_findings: list[DeviceFinding] = field(default_factory=list)
 
 
 def check_agent(
@@ -64,16 +71,27 @@ def check_agent(
             device=device,
             agent_config=dict(agent_config or {}),
         )
-        updates, metrics = _drive(built, env, random_agent_steps, agent_steps, seed)
+        audit = DeviceAudit()
+        updates, metrics = _drive(built, env, random_agent_steps, agent_steps, seed, audit)
     finally:
         env.close()
-    return CheckReport(name, task, built.device, random_agent_steps + agent_steps, updates, metrics)
+    return CheckReport(
+        name, task, built.device, random_agent_steps + agent_steps, updates, metrics, audit.findings
+    )
 
 
 def _drive(
-    built: BuiltAgent, env: Any, random_agent_steps: int, agent_steps: int, seed: int
+    built: BuiltAgent,
+    env: Any,
+    random_agent_steps: int,
+    agent_steps: int,
+    seed: int,
+    audit: DeviceAudit,
 ) -> tuple[int, dict[str, float]]:
-    """Random steps into a buffer, then act + update; one deterministic act; a state round trip."""
+    """Random steps into a buffer, then act + update; one deterministic act; a state round trip.
+
+    The updates run under ``audit``.
+    """
     agent, action_space = built.agent, env.action_space
     stack = env.settings.frame_stack if built.obs_kind == "pixels" else None
     capacity = random_agent_steps + agent_steps + 10
@@ -91,7 +109,9 @@ def _drive(
         else:
             action = checked_act(agent, obs, explore=True, action_space=action_space)
             batch = buffer.sample(built.batch_size, built.window_agent_steps, device=built.device)
-            metrics = dict(checked_update(agent, batch))
+            with audit:
+                raw = checked_update(agent, batch, read=False)
+            metrics = checked_metrics(agent, raw)
             updates += 1
         obs, reward, terminated, truncated, _ = env.step(action)
         buffer.add_step(action, float(reward), terminated, obs)

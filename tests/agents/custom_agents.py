@@ -1,6 +1,7 @@
 """Agents written outside the package, as a user would: one that works and broken ones."""
 
 import numpy as np
+import torch
 
 from pisac_bench.agents import Agent
 
@@ -130,3 +131,15 @@ class ThreadCountingAgent(RandomStateAgent):
         mode = "explore" if explore else "evaluate"
         ThreadCountingAgent.seen.setdefault(mode, set()).add(torch.get_num_threads())
         return super().act(obs, explore=explore)
+
+
+class HostReadingAgent(RandomStateAgent):
+    """A working agent whose update does what a GPU pays for: a loss read with ``.item()`` and a
+    tensor made on the default device (the lines the device audit must name are marked)."""
+
+    def update(self, batch):
+        self.updates += 1
+        obs = batch.obs.float()
+        scale = torch.ones(obs.shape[-1])  # device audit: default device
+        loss = (obs * scale).square().mean()
+        return {"loss/critic": loss.item()}  # device audit: host read
