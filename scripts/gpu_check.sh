@@ -20,10 +20,14 @@
 # 3. `pisac-bench doctor --json`: torch against the driver, free GPU memory, the OpenGL renderer
 #    (llvmpipe means rendering on the CPU), a C compiler for compile_encoder. A failing check stops
 #    the script with its fix; without a compiler the run goes on without compile_encoder.
-# 4. The run: --max-wall-s 420 stops it at the last episode end before 7 minutes, checkpointed
+# 4. The device audit on the GPU: `check-agent pisac --device cuda` (eager bf16 + channels_last,
+#    batch 64) drives a few updates under pisac_bench.agents.device_audit with CUDA's sync debug
+#    mode on, and lists each host synchronisation and tensor made on the default device (none
+#    expected; the CPU tests check the same calls). Its output is check_agent.txt.
+# 5. The run: --max-wall-s 420 stops it at the last episode end before 7 minutes, checkpointed
 #    (running the script again continues it). Evaluations every 10k env steps of 5 episodes so that
 #    the minutes go to training: the run is off-protocol.
-# 5. OUT_DIR/gpu_check.json: driver, doctor's checks, device, CUDA and renderer from the record,
+# 6. OUT_DIR/gpu_check.json: driver, doctor's checks, the device audit's lines, device, CUDA and renderer from the record,
 #    env steps reached, training agent steps/s, evaluation time, the evaluations; OUT_DIR/run/ is the
 #    run record, OUT_DIR/train.log its output.
 #
@@ -105,6 +109,12 @@ options=(bf16=true channels_last=true compile_encoder=true)
 "$py" -c 'import json, sys
 checks = {c["name"]: c["status"] for c in json.load(open(sys.argv[1]))}
 sys.exit(checks.get("c compiler") != "ok")' "$out/doctor.json" || options=(bf16=true channels_last=true)
+bench check-agent pisac --task cartpole-swingup --device cuda \
+    --agent-config bf16=true channels_last=true batch_size=64 > "$out/check_agent.txt" 2>&1 || {
+    report stopped "check-agent pisac --device cuda failed: see check_agent.txt"
+    exit 1
+}
+cat "$out/check_agent.txt"
 bench train --agent pisac --task cartpole-swingup --seed 0 --env-steps 100k \
     --device cuda --agent-config "${options[@]}" \
     --eval-every-env-steps 10000 --eval-episodes 5 --max-wall-s 420 \
@@ -124,6 +134,11 @@ result = {
     "reason": summary.get("reason"),
     "driver": driver,
     "doctor": json.loads((out / "doctor.json").read_text()),
+    "device_audit": [
+        line.strip()
+        for line in (out / "check_agent.txt").read_text().splitlines()
+        if line.startswith(("device:", "on a GPU", "  /"))
+    ],
     "device": config["device"],
     "compute": config.get("compute"),
     "render": config.get("render"),

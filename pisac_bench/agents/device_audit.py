@@ -18,7 +18,10 @@ which it keeps on the CPU on purpose, are not the agent's): a
 :class:`~torch.overrides.TorchFunctionMode` sees the Python calls of the forward pass and the rest
 of the update, and a :class:`~torch.utils._python_dispatch.TorchDispatchMode` sees the aten ops,
 also those of a custom ``autograd.Function``'s backward, which the first does not reach. Each
-finding names the file and line that made it.
+finding names the file and line that made it. On a machine with CUDA the audit also turns on CUDA's
+own synchronisation check (``torch.cuda.set_sync_debug_mode("warn")``) and records each warning it
+gives as a host read at the line that caused it, torch's internals included: on a GPU the audit
+sees the synchronisations themselves, not only the calls known to cause them.
 
 Example:
     >>> import torch
@@ -33,6 +36,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -151,6 +155,8 @@ class DeviceAudit:
         if self._modes:
             raise RuntimeError("this DeviceAudit is already recording")
         self._modes = [_CallMode(self), _OpMode(self)]
+        if torch.cuda.is_available():
+            self._modes.append(_CudaSyncWarnings(self))
         for mode in self._modes:
             mode.__enter__()
         return self
@@ -159,6 +165,32 @@ class DeviceAudit:
         modes, self._modes = self._modes, []
         for mode in reversed(modes):
             mode.__exit__(*exc)
+
+
+class _CudaSyncWarnings:
+    """CUDA's synchronisation warnings on while recording, each one added as a host read."""
+
+    MARK = "synchroniz"  # "called a synchronizing CUDA operation"
+
+    def __init__(self, audit: DeviceAudit) -> None:
+        self.audit = audit
+        self._catch = warnings.catch_warnings(record=True)
+
+    def __enter__(self) -> None:
+        self._before = torch.cuda.get_sync_debug_mode()
+        self._caught = self._catch.__enter__()
+        warnings.simplefilter("always")
+        torch.cuda.set_sync_debug_mode("warn")
+
+    def __exit__(self, *exc: object) -> None:
+        torch.cuda.set_sync_debug_mode(self._before)
+        self._catch.__exit__(None, None, None)
+        for w in self._caught or []:
+            if self.MARK in str(w.message):
+                what = "a synchronizing CUDA operation (CUDA's sync debug mode)"
+                self.audit.add(HOST_READ, what, f"{os.path.abspath(w.filename)}:{w.lineno}")
+            else:  # not ours: given back to the warnings machinery
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
 
 
 def _has_bool_mask(index: Any) -> bool:

@@ -8,6 +8,7 @@ others (the unmarked lines are the device-clean ways to write the same things).
 
 import inspect
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -163,3 +164,22 @@ def test_check_agent_lists_what_an_update_would_pay_for_on_a_gpu(capsys):
     assert main(["check-agent", name, "--random-agent-steps", "10", "--agent-steps", "2"]) == 0
     out = capsys.readouterr().out
     assert "on a GPU, these calls in update would wait" in out and "host read: .item()" in out
+
+
+def test_on_cuda_the_syncs_cuda_reports_are_host_reads(monkeypatch):
+    """With CUDA (faked here: no GPU on this machine), the audit turns CUDA's sync debug mode to
+    "warn" while it records, restores it after, and turns each sync warning into a finding at the
+    line that caused it; other warnings pass through."""
+    modes = []
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "get_sync_debug_mode", lambda: 0)
+    monkeypatch.setattr(torch.cuda, "set_sync_debug_mode", modes.append)
+    audit = DeviceAudit()
+    with pytest.warns(UserWarning, match="unrelated"), audit:
+        assert modes == ["warn"]
+        line = inspect.currentframe().f_lineno + 1
+        warnings.warn("called a synchronizing CUDA operation", UserWarning, stacklevel=1)
+        warnings.warn("an unrelated warning", UserWarning, stacklevel=1)
+    assert modes == ["warn", 0]
+    (finding,) = audit.findings
+    assert finding.kind == HOST_READ and finding.where == f"{__file__}:{line}"
