@@ -19,7 +19,7 @@ import pytest
 from pisac_bench.cli import main
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.sweep import plan_sweep
+from pisac_bench.harness.sweep import plan_sweep, run_sweep
 from pisac_bench.harness.train import train
 from pisac_bench.leaderboards.build import BuildRefused, measured_entries
 from pisac_bench.leaderboards.validate import load_leaderboard
@@ -37,8 +37,10 @@ def runs(tmp_path_factory):
     template = RunConfig(
         agent=AGENT, task="cartpole-swingup", seed=0, budget_env_steps=100_000, torch_threads=1
     )
-    for config, run_dir in plan_sweep([AGENT], ["cartpole-swingup"], [0, 1], template, root):
-        assert train(config, run_dir, progress=False, env_factory=make_fake_env)["status"] == "finished"
+    # The two seeds at once, in the local sweep's 2 worker processes (the 2 cores of CI).
+    plan = plan_sweep([AGENT], ["cartpole-swingup"], [0, 1], template, root)
+    results = run_sweep(plan, workers=2, progress="off", env_factory=make_fake_env)
+    assert [r.outcome for r in results] == ["finished", "finished"], results
     return root
 
 
