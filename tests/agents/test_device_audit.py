@@ -60,6 +60,7 @@ def _costly_update():
     _ = x[torch.arange(2, device=x.device)]
     _ = torch.as_tensor(x)
     _ = torch.as_tensor([1.0, 2.0])  # expect: default device
+    _ = torch.as_tensor([1.0, 2.0], device=x.device)
     _ = torch.randn(3, generator=None)  # expect: default device
     _ = torch.zeros_like(x)
     _ = loss.detach().item()  # expect: host read
