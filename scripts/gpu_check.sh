@@ -27,9 +27,9 @@
 # 5. The run: --max-wall-s 420 stops it at the last episode end before 7 minutes, checkpointed
 #    (running the script again continues it). Evaluations every 10k env steps of 5 episodes so that
 #    the minutes go to training: the run is off-protocol.
-# 6. OUT_DIR/gpu_check.json: driver, doctor's checks, the device audit's lines, device, CUDA and renderer from the record,
-#    env steps reached, training agent steps/s, evaluation time, the evaluations; OUT_DIR/run/ is the
-#    run record, OUT_DIR/train.log its output.
+# 6. OUT_DIR/gpu_check.json: driver, doctor's checks, the device audit's lines, device, CUDA and
+#    renderer from the record, env steps reached, training agent steps/s, evaluation time, the
+#    evaluations; OUT_DIR/run/ is the run record, OUT_DIR/train.log its output.
 #
 # Follow-ups once this check passes (GPU jobs; each a `pisac-bench sweep`, 5 or more seeds):
 # - the main protocol's pixel benchmark: pisac and sac on the nine tasks to 100k and 500k env steps;

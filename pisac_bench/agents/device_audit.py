@@ -151,6 +151,13 @@ class DeviceAudit:
         if all((f.kind, f.where) != (kind, where) for f in self.findings):
             self.findings.append(DeviceFinding(kind, what, where))
 
+    def _record(self, found: tuple[str, str] | None, frame: Any) -> None:
+        """A mode handler's classification ``(kind, what)``, at the audited code above ``frame``."""
+        if found is not None:
+            where = _audited_caller(frame)
+            if where is not None:
+                self.add(*found, where)
+
     def __enter__(self) -> DeviceAudit:
         if self._modes:
             raise RuntimeError("this DeviceAudit is already recording")
@@ -276,11 +283,7 @@ class _CallMode(TorchFunctionMode):
 
     def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
         kwargs = kwargs or {}
-        found = _classify_call(func, args, kwargs)
-        if found is not None:
-            where = _audited_caller(sys._getframe(1))
-            if where is not None:
-                self.audit.add(*found, where)
+        self.audit._record(_classify_call(func, args, kwargs), sys._getframe(1))
         return func(*args, **kwargs)
 
 
@@ -290,11 +293,7 @@ class _OpMode(TorchDispatchMode):
         self.audit = audit
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
-        found = _classify_op(func, args)
-        if found is not None:
-            where = _audited_caller(sys._getframe(1))
-            if where is not None:
-                self.audit.add(*found, where)
+        self.audit._record(_classify_op(func, args), sys._getframe(1))
         return func(*args, **(kwargs or {}))
 
 

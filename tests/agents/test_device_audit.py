@@ -26,6 +26,7 @@ from pisac_bench.agents.registry import make_agent
 from pisac_bench.cli import main
 from pisac_bench.harness.check_agent import check_agent
 from pisac_bench.replay import ReplayBuffer
+from tests.agents import custom_agents
 from tests.fakes import make_fake_env, random_pixel_batch
 
 KINDS = {"host read": HOST_READ, "data-dependent": DATA_DEPENDENT, "default device": DEFAULT_DEVICE}
@@ -71,14 +72,15 @@ def _costly_update():
     optimizer.step()  # Adam's own CPU step counter is torch's, not the update's
 
 
-def _expected(*functions):
+def _marked(*sources, marker="# expect:"):
+    """``{(kind, line)}`` of the lines of functions or modules that end in ``MARKER KIND``."""
     expected = set()
-    for fn in functions:
-        lines, first = inspect.getsourcelines(fn)
+    for source in sources:
+        lines, first = inspect.getsourcelines(source)
         for offset, line in enumerate(lines):
-            found = re.search(r"# expect: (.+)$", line)
+            found = re.search(rf"{marker} (.+)$", line)
             if found:
-                expected.add((KINDS[found.group(1).strip()], first + offset))
+                expected.add((KINDS[found.group(1).strip()], (first or 1) + offset))
     return expected
 
 
@@ -89,7 +91,7 @@ def test_the_audit_names_each_gpu_cost_at_its_line():
         path, line = finding.where.rsplit(":", 1)
         assert path == __file__, finding
         got.add((finding.kind, int(line)))
-    assert got == _expected(_Scale.forward, _Scale.backward, _costly_update)
+    assert got == _marked(_Scale.forward, _Scale.backward, _costly_update)
 
 
 def test_findings_gather_across_calls_once_per_place():
@@ -152,12 +154,7 @@ def test_reference_updates_wait_for_nothing_and_make_nothing_on_the_default_devi
 def test_check_agent_lists_what_an_update_would_pay_for_on_a_gpu(capsys):
     name = "tests.agents.custom_agents:HostReadingAgent"
     report = check_agent(name, env_factory=make_fake_env)
-    source = inspect.getsourcelines(__import__("tests.agents.custom_agents").agents.custom_agents)
-    marked = {
-        (KINDS[m.group(1).strip()], i + 1)
-        for i, line in enumerate(source[0])
-        if (m := re.search(r"# device audit: (.+)$", line))
-    }
+    marked = _marked(custom_agents, marker="# device audit:")
     got = {(f.kind, int(f.where.rsplit(":", 1)[1])) for f in report.device_findings}
     assert got == marked and len(marked) == 2
     clean = check_agent("tests.agents.custom_agents:RandomStateAgent", env_factory=make_fake_env)
