@@ -142,7 +142,13 @@ def test_report_shows_reported_scores_of_a_reference_leaderboard(runs_root, tmp_
     (line,) = [line for line in text.splitlines() if line.startswith("- cartpole-swingup:")]
     for e in sorted(drq, key=lambda e: e["budget_env_steps"]):
         std = "" if e["std"] is None else f" ± {e['std']:.0f}"
-        assert f"DrQ {e['mean']:.0f}{std} at {e['budget_env_steps'] // 1000}k" in line, line
+        score = f"DrQ {e['mean']:.0f}{std} at {e['budget_env_steps'] // 1000}k"
+        source = e["provenance"]["source"]
+        repeat = e["evaluation"].get("action_repeat")
+        # Each score names its source, and its action repeat where it is not the protocol's 4.
+        notes = source if repeat in (None, 4) else f"{source}; action repeat {repeat}"
+        assert f"{score} ({notes})" in line, line
+    assert "(drq-dreamer-bench; action repeat 2)" in line and "at 100k (pisac-paper)" in line
     assert "DrQ-v2 " in line
     with_refs = (out / "cartpole-swingup.png").read_bytes()
     assert main(["report", str(runs_root), "--out", str(out), "--random-episodes", "0"]) == 0
