@@ -98,7 +98,8 @@ class ReferenceScore:
 
     def label(self) -> str:
         """``DrQ (drq-dreamer-bench; action repeat 2)``: the name and its :meth:`notes`."""
-        return f"{self.name} ({self.notes()})" if self.notes() else self.name
+        notes = self.notes()
+        return f"{self.name} ({notes})" if notes else self.name
 
 
 def reference_scores(
@@ -129,14 +130,14 @@ def reference_scores(
     if missing:
         raise ValueError(f"no reference entries of {missing}; the file's agents: {', '.join(known)}")
     out: dict[str, list[ReferenceScore]] = defaultdict(list)
-    protocol = task_table()
+    protocol_tasks = task_table()
     for agent in agents:
         for e in sorted(
             (e for e in entries if e["agent"]["name"] == agent), key=lambda e: e["budget_env_steps"]
         ):
             std = None if e["std"] is None else float(e["std"])
             repeat = (e.get("evaluation") or {}).get("action_repeat")
-            spec = protocol.get(e["task"])
+            spec = protocol_tasks.get(e["task"])
             if spec is not None and repeat == spec.action_repeat:
                 repeat = None  # the protocol's: nothing to say
             out[e["task"]].append(
