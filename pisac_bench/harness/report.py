@@ -335,19 +335,83 @@ def _plot_paper_scores(ax: Any, spec: TaskSpec | None, reached: int) -> None:
             ax.errorbar([500_000], [spec.paper_pisac_500k[0]], yerr=[spec.paper_pisac_500k[1]], fmt="k*")
 
 
+def dodge_offsets(count: int, step: float) -> list[float]:
+    """Offsets along x that set ``count`` markers at one budget side by side, none on the budget itself.
+
+    The paper's PI-SAC star keeps the budget; the reported scores around it alternate left and
+    right, ``step`` apart (in env steps).
+
+    Example:
+        >>> dodge_offsets(4, 1500.0)
+        [-1500.0, 1500.0, -3000.0, 3000.0]
+    """
+    return [(-1.0 if k % 2 == 0 else 1.0) * (k // 2 + 1) * step for k in range(count)]
+
+
 def _plot_references(ax: Any, references: Sequence[ReferenceScore], reached: int) -> None:
-    """Reported scores as markers at their budgets, where the curves reach half of them."""
-    for ref, marker in zip(references, "osD^v<>ph", strict=False):
-        if reached >= ref.budget_env_steps // 2:
+    """Reported scores as markers at their budgets, where the curves reach half of them.
+
+    Markers at one budget are dodged (:func:`dodge_offsets`, 1.5% of the x range apart) so that
+    their error bars do not hide one another; their legend labels name the budget.
+    """
+    markers = "osD^v<>ph"  # by the score's place in ``references``; repeated past nine
+    shown = [(i, ref) for i, ref in enumerate(references) if reached >= ref.budget_env_steps // 2]
+    if not shown:
+        return
+    x_range = max(reached, *(ref.budget_env_steps for _, ref in shown))
+    at_budget: dict[int, list[tuple[int, ReferenceScore]]] = defaultdict(list)
+    for i, ref in shown:
+        at_budget[ref.budget_env_steps].append((i, ref))
+    for budget, group in at_budget.items():
+        for (i, ref), offset in zip(group, dodge_offsets(len(group), 0.015 * x_range), strict=True):
             ax.errorbar(
-                [ref.budget_env_steps],
+                [budget + offset],
                 [ref.mean],
                 yerr=[ref.std or 0.0],
-                fmt=marker,
+                fmt=markers[i % len(markers)],
                 capsize=3,
                 markerfacecolor="none",
                 label=f"{ref.label()}: reported at {ref.budget_env_steps // 1000}k",
             )
+
+
+def learning_curve_figure(
+    task: str,
+    agents: Mapping[str, Sequence[RunData]],
+    random_returns: Mapping[str, Sequence[float]] | None = None,
+    references: Mapping[str, Sequence[ReferenceScore]] | None = None,
+) -> Any:
+    """The matplotlib figure of one task's curves, as :func:`plot_learning_curves` saves it.
+
+    ``agents`` maps each agent's name to its runs of ``task`` (each with at least one evaluation).
+    The legend sits below the axes, so that it hides no curve or marker. The caller closes the
+    figure (``matplotlib.pyplot.close``).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for agent, members in sorted(agents.items()):
+        _plot_agent(ax, agent, members)
+    reached = max(e["env_steps"] for m in agents.values() for r in m for e in r.evals)
+    if random_returns is not None and random_returns.get(task):
+        floor = float(np.mean(random_returns[task]))
+        ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
+    first = next(iter(agents.values()))[0]
+    _plot_paper_scores(ax, first.spec, reached)
+    if references and first.protocol == DEFAULT_PROTOCOL:
+        _plot_references(ax, references.get(first.task, ()), reached)
+    ax.set_xlabel("env steps")
+    episodes = {len(e["returns"]) for m in agents.values() for r in m for e in r.evals}
+    per = f"mean of {episodes.pop()} episodes" if len(episodes) == 1 else "mean over episodes"
+    ax.set_ylabel(f"evaluation return ({per})")
+    ax.set_title(task)
+    ax.set_ylim(0, 1000)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=7)
+    ax.grid(alpha=0.3)
+    return fig
 
 
 def plot_learning_curves(
@@ -363,9 +427,6 @@ def plot_learning_curves(
     random policy's mean return per task as a dashed line, ``references`` the reported scores
     (:func:`reference_scores`) on the tasks of main-protocol runs.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
@@ -376,28 +437,9 @@ def plot_learning_curves(
             by_task[run.task_label][run.agent].append(run)
     paths = []
     for task, agents in sorted(by_task.items()):
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for agent, members in sorted(agents.items()):
-            _plot_agent(ax, agent, members)
-        reached = max(e["env_steps"] for m in agents.values() for r in m for e in r.evals)
-        if random_returns is not None and random_returns.get(task):
-            floor = float(np.mean(random_returns[task]))
-            ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
-        first = next(iter(agents.values()))[0]
-        _plot_paper_scores(ax, first.spec, reached)
-        if references and first.protocol == DEFAULT_PROTOCOL:
-            _plot_references(ax, references.get(first.task, ()), reached)
-        ax.set_xlabel("env steps")
-        episodes = {len(e["returns"]) for m in agents.values() for r in m for e in r.evals}
-        per = f"mean of {episodes.pop()} episodes" if len(episodes) == 1 else "mean over episodes"
-        ax.set_ylabel(f"evaluation return ({per})")
-        ax.set_title(task)
-        ax.set_ylim(0, 1000)
-        ax.legend(loc="best", fontsize=8)
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        path = out / f"{first.file_stem}.png"
-        fig.savefig(path, dpi=100)
+        fig = learning_curve_figure(task, agents, random_returns, references)
+        path = out / f"{next(iter(agents.values()))[0].file_stem}.png"
+        fig.savefig(path, dpi=100, bbox_inches="tight")
         plt.close(fig)
         paths.append(path)
     return paths

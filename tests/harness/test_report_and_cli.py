@@ -12,7 +12,14 @@ import pytest
 
 from pisac_bench.cli import main
 from pisac_bench.harness.baselines import random_policy_returns
-from pisac_bench.harness.report import format_report, load_runs, milestone_rows, plot_learning_curves
+from pisac_bench.harness.report import (
+    ReferenceScore,
+    format_report,
+    learning_curve_figure,
+    load_runs,
+    milestone_rows,
+    plot_learning_curves,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 AGENT = "tests.agents.custom_agents:RandomStateAgent"
@@ -64,6 +71,38 @@ def test_report_table_and_curves(runs_root, tmp_path):
     (png,) = plot_learning_curves(runs, tmp_path, {"cartpole-swingup": [300.0, 320.0]})
     assert png.read_bytes() != plain  # the random policy's line is drawn
     assert "| 310 ± 14 (2 episodes) |" in format_report(runs, {"cartpole-swingup": [300.0, 320.0]})
+
+
+def test_curves_keep_the_legend_and_the_reported_scores_apart(runs_root):
+    import matplotlib.pyplot as plt
+
+    runs = load_runs([runs_root])
+    references = [
+        ReferenceScore("DrQ", 100_000, 759.0, 92.0, "pisac-paper"),
+        ReferenceScore("DrQ", 100_000, 773.0, 72.0, "drq-dreamer-bench", 2),
+        ReferenceScore("DrQ-v2", 100_000, 626.0, 268.0, "drqv2-curves", 2),
+        ReferenceScore("DrQ-v2", 500_000, 846.0, 18.0, "drqv2-curves", 2),  # curves stop at 100k
+    ]
+    fig = learning_curve_figure(
+        "cartpole-swingup",
+        {runs[0].agent: runs},
+        {"cartpole-swingup": [300.0]},
+        {"cartpole-swingup": references},
+    )
+    try:
+        (ax,) = fig.axes
+        fig.canvas.draw()
+        assert ax.get_legend().get_window_extent().y1 <= ax.get_window_extent().y0  # below the axes
+        x = {c.get_label(): float(c.lines[0].get_xdata()[0]) for c in ax.containers}
+        assert x == {
+            "paper PI-SAC": 100_000.0,
+            "DrQ (pisac-paper): reported at 100k": 98_500.0,  # 1.5% of the 100k x range apart
+            "DrQ (drq-dreamer-bench; action repeat 2): reported at 100k": 101_500.0,
+            "DrQ-v2 (drqv2-curves; action repeat 2): reported at 100k": 97_000.0,
+        }
+        assert len(ax.get_legend().get_texts()) == 6  # the curve, the random policy and the four above
+    finally:
+        plt.close(fig)
 
 
 def test_report_cli(runs_root, tmp_path, capsys):
