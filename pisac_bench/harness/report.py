@@ -385,11 +385,8 @@ def learning_curve_figure(
 
     ``agents`` maps each agent's name to its runs of ``task`` (each with at least one evaluation).
     The legend sits below the axes, so that it hides no curve or marker. The caller closes the
-    figure (``matplotlib.pyplot.close``).
+    figure (``matplotlib.pyplot.close``). It keeps matplotlib's backend (a notebook's stays inline).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -427,6 +424,9 @@ def plot_learning_curves(
     random policy's mean return per task as a dashed line, ``references`` the reported scores
     (:func:`reference_scores`) on the tasks of main-protocol runs.
     """
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: no display needed
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
