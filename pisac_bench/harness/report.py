@@ -321,9 +321,9 @@ def _plot_agent(ax: Any, agent: str, members: Sequence[RunData]) -> None:
         ax.fill_between(steps, mean - std, mean + std, where=several, alpha=0.2)
 
 
-def _plot_paper_scores(ax: Any, spec: TaskSpec | None, reached: int) -> None:
+def _plot_paper_scores(ax: Any, spec: TaskSpec | None, reached_env_steps: int) -> None:
     """The paper's PI-SAC scores at 100k and 500k env steps, where the curves reach half of them."""
-    if spec and spec.paper_pisac_100k and reached >= 50_000:
+    if spec and spec.paper_pisac_100k and reached_env_steps >= 50_000:
         ax.errorbar(
             [100_000],
             [spec.paper_pisac_100k[0]],
@@ -331,47 +331,46 @@ def _plot_paper_scores(ax: Any, spec: TaskSpec | None, reached: int) -> None:
             fmt="k*",
             label="paper PI-SAC",
         )
-        if spec.paper_pisac_500k and reached >= 250_000:
+        if spec.paper_pisac_500k and reached_env_steps >= 250_000:
             ax.errorbar([500_000], [spec.paper_pisac_500k[0]], yerr=[spec.paper_pisac_500k[1]], fmt="k*")
 
 
-def dodge_offsets(count: int, step: float) -> list[float]:
+def dodge_offsets(count: int, spacing_env_steps: float) -> list[float]:
     """Offsets along x that set ``count`` markers at one budget side by side, none on the budget itself.
 
     The paper's PI-SAC star keeps the budget; the reported scores around it alternate left and
-    right, ``step`` apart (in env steps).
+    right, ``spacing_env_steps`` apart; the offsets are in env steps.
 
     Example:
         >>> dodge_offsets(4, 1500.0)
         [-1500.0, 1500.0, -3000.0, 3000.0]
     """
-    return [(-1.0 if k % 2 == 0 else 1.0) * (k // 2 + 1) * step for k in range(count)]
+    return [(-1.0 if k % 2 == 0 else 1.0) * (k // 2 + 1) * spacing_env_steps for k in range(count)]
 
 
-def _plot_references(ax: Any, references: Sequence[ReferenceScore], reached: int) -> None:
+def _plot_references(ax: Any, references: Sequence[ReferenceScore], reached_env_steps: int) -> None:
     """Reported scores as markers at their budgets, where the curves reach half of them.
 
     Markers at one budget are dodged (:func:`dodge_offsets`, 1.5% of the x range apart) so that
     their error bars do not hide one another; their legend labels name the budget.
     """
     markers = "osD^v<>ph"  # by the score's place in ``references``; repeated past nine
-    shown = [(i, ref) for i, ref in enumerate(references) if reached >= ref.budget_env_steps // 2]
-    if not shown:
-        return
-    x_range = max(reached, *(ref.budget_env_steps for _, ref in shown))
     at_budget: dict[int, list[tuple[int, ReferenceScore]]] = defaultdict(list)
-    for i, ref in shown:
-        at_budget[ref.budget_env_steps].append((i, ref))
-    for budget, group in at_budget.items():
-        for (i, ref), offset in zip(group, dodge_offsets(len(group), 0.015 * x_range), strict=True):
+    for i, ref in enumerate(references):
+        if reached_env_steps >= ref.budget_env_steps // 2:
+            at_budget[ref.budget_env_steps].append((i, ref))
+    x_range_env_steps = max([reached_env_steps, *at_budget])
+    for budget_env_steps, group in at_budget.items():
+        offsets = dodge_offsets(len(group), 0.015 * x_range_env_steps)
+        for (i, ref), offset in zip(group, offsets, strict=True):
             ax.errorbar(
-                [budget + offset],
+                [budget_env_steps + offset],
                 [ref.mean],
                 yerr=[ref.std or 0.0],
                 fmt=markers[i % len(markers)],
                 capsize=3,
                 markerfacecolor="none",
-                label=f"{ref.label()}: reported at {ref.budget_env_steps // 1000}k",
+                label=f"{ref.label()}: reported at {budget_env_steps // 1000}k",
             )
 
 
@@ -392,14 +391,14 @@ def learning_curve_figure(
     fig, ax = plt.subplots(figsize=(6, 4))
     for agent, members in sorted(agents.items()):
         _plot_agent(ax, agent, members)
-    reached = max(e["env_steps"] for m in agents.values() for r in m for e in r.evals)
+    reached_env_steps = max(e["env_steps"] for m in agents.values() for r in m for e in r.evals)
     if random_returns is not None and random_returns.get(task):
         floor = float(np.mean(random_returns[task]))
         ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
     first = next(iter(agents.values()))[0]
-    _plot_paper_scores(ax, first.spec, reached)
+    _plot_paper_scores(ax, first.spec, reached_env_steps)
     if references and first.protocol == DEFAULT_PROTOCOL:
-        _plot_references(ax, references.get(first.task, ()), reached)
+        _plot_references(ax, references.get(first.task, ()), reached_env_steps)
     ax.set_xlabel("env steps")
     episodes = {len(e["returns"]) for m in agents.values() for r in m for e in r.evals}
     per = f"mean of {episodes.pop()} episodes" if len(episodes) == 1 else "mean over episodes"
