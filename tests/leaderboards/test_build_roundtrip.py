@@ -245,11 +245,17 @@ def test_runs_with_different_agent_options_need_separate_names(tmp_path):
         measured_entries([tmp_path])
 
 
-def test_committed_records_rebuild_the_measured_leaderboard(tmp_path):
-    """scripts/build_measured.sh's build, from the committed state-SAC records: byte for byte."""
-    board = tmp_path / "measured.json"
-    shutil.copy(ROOT / "leaderboards" / "measured.json", board)
-    results = ROOT / "results" / "state-sac"
+@pytest.mark.parametrize(
+    ("board_name", "results_name"), [("measured.json", "state-sac"), ("pixels-cpu.json", "pixels-cpu")]
+)
+def test_committed_records_rebuild_the_measured_leaderboards(tmp_path, board_name, results_name):
+    """The committed boards are their records' build, byte for byte: scripts/build_measured.sh's
+    from the state-SAC records, and docs/reproducing.md's from the full-protocol pixel runs (an
+    unfinished run is skipped, so the board holds the finished ones)."""
+    committed = ROOT / "leaderboards" / board_name
+    board = tmp_path / board_name
+    shutil.copy(committed, board)
+    results = ROOT / "results" / results_name
     args = ["leaderboard", "build", str(results), "-o", str(board), "--skip-refused", "--replace"]
     assert main(args) == 0
-    assert board.read_bytes() == (ROOT / "leaderboards" / "measured.json").read_bytes()
+    assert board.read_bytes() == committed.read_bytes()
