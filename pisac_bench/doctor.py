@@ -4,8 +4,9 @@
 the device's name, torch's CUDA and cuDNN versions, the OpenGL renderer MuJoCo renders with).
 :func:`doctor_checks` turns them into checks with the fix for each that fails: torch and its CUDA
 build against the NVIDIA driver, free GPU memory, the renderer (a GPU machine that renders through
-Mesa's llvmpipe renders on the CPU), and a C compiler for ``compile_encoder=true``. It runs on CPU
-machines too and says what it found.
+Mesa's llvmpipe renders on the CPU), bf16 hardware for ``bf16=true`` (without it bf16 is emulated
+and slow), and a C compiler for ``compile_encoder=true``. It runs on CPU machines too and says what
+it found.
 """
 
 from __future__ import annotations
@@ -141,12 +142,26 @@ def _compiler_check() -> Check:
                  "install one (apt-get install g++), or leave compile_encoder off")  # fmt: skip
 
 
+def _bf16_check(gpu: bool) -> Check:
+    import torch
+
+    from pisac_bench.agents.device import bf16_emulation
+
+    device = torch.device("cuda" if gpu else "cpu")
+    reason = bf16_emulation(device)
+    if reason is None:
+        return Check("bf16", "ok", f"{device.type} has bf16 hardware (bf16=true is the fast setting)")
+    return Check("bf16", "warn", reason.split(", so ")[0], "run pixel agents without bf16=true: "
+                 "fp32 with compile_encoder=true is the fast setting here (benchmarks/README.md)")  # fmt: skip
+
+
 def doctor_checks(render: bool = True) -> list[Check]:
     """The checks of ``pisac-bench doctor`` (``render`` False skips building a pixel env)."""
     checks = _torch_checks()
     gpu = any(c.name == "gpu" and c.status == "ok" for c in checks)
     if render:
         checks.append(_renderer_check(gpu))
+    checks.append(_bf16_check(gpu))
     checks.append(_compiler_check())
     return checks
 

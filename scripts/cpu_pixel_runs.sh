@@ -26,5 +26,18 @@ if [ "$agent" = pisac-fp32 ]; then
     exec "${PISAC_BENCH:-.venv/bin/pisac-bench}" train --agent pisac "${common[@]}" --env-steps 10k \
         --root results/pixels-cpu-fp32
 fi
+# The pisac and sac runs are bf16: on a CPU without bf16 kernels (AVX2 only) every update is about
+# 13x slower than in fp32 (benchmarks/README.md), so refuse unless ALLOW_EMULATED_BF16=1.
+if [ "${ALLOW_EMULATED_BF16:-0}" != 1 ]; then
+    reason=$("${PYTHON:-.venv/bin/python}" -c 'import torch
+from pisac_bench.agents.device import bf16_emulation
+print(bf16_emulation(torch.device("cpu")) or "")')
+    if [ -n "$reason" ]; then
+        echo "scripts/cpu_pixel_runs.sh: the $agent run is bf16 (as its records in results/pixels-cpu are)," >&2
+        echo "but $reason." >&2
+        echo "Run it on a CPU with AVX-512 or AMX, or set ALLOW_EMULATED_BF16=1 to run it here anyway." >&2
+        exit 3
+    fi
+fi
 exec "${PISAC_BENCH:-.venv/bin/pisac-bench}" train --agent "$agent" "${common[@]}" --env-steps 100k \
     --agent-config bf16=true channels_last=true compile_encoder=true --root results/pixels-cpu

@@ -12,6 +12,7 @@ import torch
 
 __all__ = [
     "autocast",
+    "bf16_emulation",
     "resolve_device",
     "torch_threads",
     "torch_threads_while",
@@ -84,6 +85,38 @@ def autocast(device: torch.device, bf16: bool) -> contextlib.AbstractContextMana
     if not bf16:
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+
+
+def bf16_emulation(device: torch.device) -> str | None:
+    """Why bf16 autocast on ``device`` would run without bf16 hardware, or None where it has it.
+
+    CPU: oneDNN's bf16 convolutions need AVX-512 (BW, VL, DQ), AVX-NE-CONVERT or AMX on x86, or the
+    BF16 extension on Arm. Without them (AVX2 CPUs such as AMD's Zen 3) torch still runs bf16, much
+    more slowly than float32: benchmarks/README.md measured a ``sac`` update 13x slower in the
+    bf16 setting than in float32 with ``compile_encoder=true`` on such a CPU. CUDA: bf16 tensor
+    cores need compute capability 8.0 (Ampere) or newer; ROCm and MPS are not judged here.
+    """
+    if device.type == "cpu":
+        try:
+            native = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        except (AttributeError, RuntimeError):  # a torch without oneDNN's query
+            native = torch.backends.cpu.get_cpu_capability() in ("AVX512", "AMX")
+        if native:
+            return None
+        return (
+            f"this CPU ({torch.backends.cpu.get_cpu_capability()}) has no bf16 kernels (no AVX-512, "
+            "AVX-NE-CONVERT or AMX), so bf16 runs emulated and far slower than float32; drop "
+            "bf16=true and keep compile_encoder=true (see benchmarks/README.md)"
+        )
+    if device.type == "cuda" and torch.version.hip is None:
+        major, minor = torch.cuda.get_device_capability(device)
+        if major >= 8:
+            return None
+        return (
+            f"{torch.cuda.get_device_name(device)} (compute capability {major}.{minor}) has no bf16 "
+            "tensor cores (they need 8.0, Ampere, or newer), so bf16 runs emulated; drop bf16=true"
+        )
+    return None
 
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3

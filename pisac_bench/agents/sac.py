@@ -14,6 +14,7 @@ The update order is the released code's (TF-Agents SAC inside PI-SAC):
 from __future__ import annotations
 
 import copy
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -25,7 +26,7 @@ from torch import nn
 
 from pisac_bench.agents.augment import draw_shifts, shift_images
 from pisac_bench.agents.contract import Agent, Metrics
-from pisac_bench.agents.device import autocast, resolve_device
+from pisac_bench.agents.device import autocast, bf16_emulation, resolve_device
 from pisac_bench.agents.losses import (
     ema_update_,
 )
@@ -183,6 +184,8 @@ class PixelSAC(_SACAgentBase):
             raise ValueError(
                 f"{type(self).__name__} needs (C, H, H) pixel observations, got {observation_space}"
             )
+        if self.cfg.bf16 and (reason := bf16_emulation(self.device)) is not None:
+            warnings.warn(f"bf16=true on {self.device}: {reason}", RuntimeWarning, stacklevel=3)
         self.encoder = ConvEncoder(
             shape[0], shape[1], feature_dim=self.cfg.feature_dim, compiled=self.cfg.compile_encoder
         )
