@@ -230,15 +230,16 @@ def _write_report(
             for label, run in sorted(on_table.items())
         }
     text = format_report(runs, random_returns, references)
-    print(text)
-    if out is not None:
+    written: list[str] = []
+    if out is not None:  # every file before any output, so a closed pipe (`| head`) loses none
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.md").write_text(text + "\n")
-        print(f"report: {out / 'report.md'}")
+        written.append(f"report: {out / 'report.md'}")
         for path in plot_learning_curves(runs, out, random_returns, references):
-            print(f"learning curve: {path}")
+            written.append(f"learning curve: {path}")
         for path, _ in plot_training_metrics(runs, out):
-            print(f"training metrics: {path}")
+            written.append(f"training metrics: {path}")
+    print("\n".join([text, *written]))
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:

@@ -120,6 +120,25 @@ def test_report_cli(runs_root, tmp_path, capsys):
     assert main(["report", str(tmp_path / "nothing")]) == 2
 
 
+def test_a_closed_pipe_loses_no_report_file(runs_root, tmp_path, monkeypatch):
+    """``pisac-bench report ... | head`` closes stdout early: the files are written before output."""
+
+    with open(tmp_path / "stdout", "w") as stand_in:  # the fd that main points at /dev/null
+
+        class ClosedPipe(io.TextIOBase):
+            def write(self, text):
+                raise BrokenPipeError(32, "Broken pipe")
+
+            def fileno(self):
+                return stand_in.fileno()
+
+        monkeypatch.setattr(sys, "stdout", ClosedPipe())
+        code = main(["report", str(runs_root), "--out", str(tmp_path), "--random-episodes", "0"])
+    assert code == 141
+    assert "| cartpole-swingup |" in (tmp_path / "report.md").read_text()
+    assert (tmp_path / "cartpole-swingup.png").stat().st_size > 10_000
+
+
 def test_sweep_cli_skips_finished_runs_and_ends_with_the_report(sweep_root, capsys):
     root, out = sweep_root
     assert "2 of 2 runs done (1 skipped as finished)" in out and "(n=2)" in out
