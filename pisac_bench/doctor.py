@@ -1,7 +1,7 @@
 """Where the work runs, and ``pisac-bench doctor``: what a GPU run needs, checked up front.
 
 :func:`compute_info` and :func:`gl_info` describe the machine for run records (``config.json``:
-the device's name, torch's CUDA and cuDNN versions, the OpenGL renderer MuJoCo renders with).
+the device's name, torch's CUDA and cuDNN versions, the CPU, the OpenGL renderer MuJoCo renders with).
 :func:`doctor_checks` turns them into checks with the fix for each that fails: torch and its CUDA
 build against the NVIDIA driver, free GPU memory, the renderer (a GPU machine that renders through
 Mesa's llvmpipe renders on the CPU), bf16 hardware for ``bf16=true`` (without it bf16 is emulated
@@ -12,19 +12,44 @@ it found.
 from __future__ import annotations
 
 import os
+import platform
 import shutil
 import subprocess
 from dataclasses import asdict, dataclass
 from typing import Any
 
-__all__ = ["Check", "checks_as_dicts", "compute_info", "doctor_checks", "format_checks", "gl_info"]
+__all__ = [
+    "Check",
+    "checks_as_dicts",
+    "compute_info",
+    "cpu_name",
+    "doctor_checks",
+    "format_checks",
+    "gl_info",
+]
 
 #: OpenGL renderers that are Mesa's CPU rasterizers, not a GPU.
 SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "lavapipe")
 
 
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux, else ``platform.processor()``)."""
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def compute_info(device: str) -> dict[str, Any]:
-    """The device's name and torch's CUDA and cuDNN versions (None where there are none)."""
+    """The device's name, torch's CUDA and cuDNN versions (None where there are none), and the CPU.
+
+    ``cpu`` and ``cpu_capability`` (torch's vector kernels: AVX2, AVX512...) are recorded because a
+    seeded run's float rounding, and so its returns, depend on them.
+    """
     import torch
 
     info: dict[str, Any] = {
@@ -33,6 +58,8 @@ def compute_info(device: str) -> dict[str, Any]:
         "cuda": torch.version.cuda,
         "cudnn": torch.backends.cudnn.version() if torch.backends.cudnn.is_available() else None,
         "name": None,
+        "cpu": cpu_name(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
     }
     if device.startswith("cuda") and torch.cuda.is_available():
         info["name"] = torch.cuda.get_device_name(torch.device(device))
@@ -150,7 +177,12 @@ def _bf16_check(gpu: bool) -> Check:
     device = torch.device("cuda" if gpu else "cpu")
     reason = bf16_emulation(device)
     if reason is None:
-        return Check("bf16", "ok", f"{device.type} has bf16 hardware (bf16=true is the fast setting)")
+        where = (
+            torch.cuda.get_device_name(device)
+            if gpu
+            else f"{cpu_name()} ({torch.backends.cpu.get_cpu_capability()})"
+        )
+        return Check("bf16", "ok", f"{where} has bf16 hardware (bf16=true is the fast setting)")
     return Check("bf16", "warn", reason.split(", so ")[0], "run pixel agents without bf16=true: "
                  "fp32 with compile_encoder=true is the fast setting here (benchmarks/README.md)")  # fmt: skip
 

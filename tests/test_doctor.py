@@ -50,4 +50,5 @@ def test_run_records_say_where_the_work_ran(tmp_path):
     record = json.loads((tmp_path / "run" / "config.json").read_text())
     assert record["compute"]["device"] == "cpu" and record["compute"]["torch"]
     assert "cuda" in record["compute"] and "cudnn" in record["compute"]
+    assert record["compute"]["cpu"] == doctor.cpu_name() and record["compute"]["cpu_capability"]
     assert "mujoco_gl" in record["render"]

@@ -4,7 +4,7 @@ The run is repeated to ``env_steps`` (default: the record's checkpoint interval)
 directory, with the record's seed, options, device and torch threads, and each evaluation it shares
 with the record is compared bit for bit (every episode's return). The report also names what differs
 between the record and this machine: package versions (a mujoco or dm-control release moves seeded
-runs), torch threads and device. Exit status: 0 identical, 1 different, 2 bad input.
+runs), torch threads, device and CPU. Exit status: 0 identical, 1 different, 2 bad input.
 """
 
 from __future__ import annotations
@@ -38,6 +38,8 @@ class Verification:
     """Packages whose version differs: name -> (record's, this machine's)."""
     torch_threads: tuple[Any, Any] = (None, None)
     device: tuple[Any, Any] = (None, None)
+    cpu: tuple[Any, Any] = (None, None)
+    """The CPU and torch's vector kernels, e.g. ``Intel Xeon (AVX512)``; None where not recorded."""
 
     @property
     def identical(self) -> bool:
@@ -141,15 +143,27 @@ def verify_run(
         versions=versions,
         torch_threads=(saved.get("torch_threads"), rerun_config.get("torch_threads")),
         device=(saved.get("device"), rerun_config.get("device")),
+        cpu=(_cpu_of(saved), _cpu_of(rerun_config)),
     )
+
+
+def _cpu_of(config: dict[str, Any]) -> str | None:
+    compute = config.get("compute", {})
+    if not compute.get("cpu"):
+        return None  # records made before pisac-bench recorded the CPU
+    return f"{compute['cpu']} ({compute.get('cpu_capability')})"
 
 
 def format_verification(result: Verification) -> str:
     """The report of a verification, as ``pisac-bench verify`` prints it."""
     lines = [f"verify {result.run_dir} from scratch to {result.env_steps:,} env steps"]
-    for what, (recorded, now) in (("torch threads", result.torch_threads), ("device", result.device)):
+    for what, (recorded, now) in (
+        ("torch threads", result.torch_threads),
+        ("device", result.device),
+        ("cpu", result.cpu),
+    ):
         same = "the same" if recorded == now else f"{now} here"
-        lines.append(f"  {what}: record {recorded}, {same}")
+        lines.append(f"  {what}: record {recorded or 'not recorded'}, {same}")
     if result.versions:
         for name, (recorded, now) in sorted(result.versions.items()):
             lines.append(f"  {name}: record {recorded}, {now} here")
@@ -172,5 +186,11 @@ def format_verification(result: Verification) -> str:
             lines.append(
                 f"  {' and '.join(moved)} differ from the record's: a simulator release moves seeded "
                 "runs (docs/reproducing.md); install requirements/cpu-lock.txt to repeat the record"
+            )
+        recorded_cpu, this_cpu = result.cpu
+        if recorded_cpu is not None and recorded_cpu != this_cpu:
+            lines.append(
+                "  the CPU differs from the record's: torch's kernels for other vector units round "
+                "differently, so a seeded run repeats bit for bit only on the record's kind of CPU"
             )
     return "\n".join(lines)

@@ -70,6 +70,26 @@ def test_other_package_versions_are_named(record, capsys):
     assert "torch threads: record 1, the same" in out
 
 
+def test_the_cpu_is_named_and_blamed_only_where_it_differs(record, capsys):
+    here = verify_run(record, 1000).cpu
+    assert here[0] == here[1] and here[1].endswith(")")  # "<model name> (<torch's kernels>)"
+    config = json.loads((record / "config.json").read_text())
+    config["compute"] |= {"cpu": "Other CPU", "cpu_capability": "AVX512"}
+    (record / "config.json").write_text(json.dumps(config))
+    evals = json.loads((record / "evals.json").read_text())
+    evals[1]["returns"][0] += 1.0
+    (record / "evals.json").write_text(json.dumps(evals))
+    assert main(["verify", str(record), "--env-steps", "1000"]) == 1
+    out = capsys.readouterr().out
+    assert f"cpu: record Other CPU (AVX512), {here[1]} here" in out
+    assert "the CPU differs from the record's" in out
+    del config["compute"]["cpu"]  # a record made before the CPU was recorded
+    (record / "config.json").write_text(json.dumps(config))
+    assert main(["verify", str(record), "--env-steps", "1000"]) == 1
+    out = capsys.readouterr().out
+    assert "cpu: record not recorded, " in out and "the CPU differs" not in out
+
+
 def test_on_the_fake_env_and_bad_input(tmp_path, capsys):
     run_dir = tmp_path / "fake"
     train(LEARNING, run_dir, progress=False, env_factory=make_fake_env)
