@@ -100,7 +100,7 @@ def bf16_emulation(device: torch.device) -> str | None:
         try:
             native = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
         except (AttributeError, RuntimeError):  # a torch without oneDNN's query
-            native = torch.backends.cpu.get_cpu_capability() in ("AVX512", "AMX")
+            native = torch.backends.cpu.get_cpu_capability() == "AVX512"
         if native:
             return None
         return (

@@ -76,6 +76,9 @@ class _SACAgentBase(Agent):
             self._build(observation_space)
         for module in self._modules().values():
             module.to(self.device)
+        if self.cfg.bf16 and self.obs_kind == "pixels":  # bf16 autocasts the conv encoder only
+            if (reason := bf16_emulation(self.device)) is not None:
+                warnings.warn(f"bf16=true on {self.device}: {reason}", RuntimeWarning, stacklevel=2)
 
     def _build(self, observation_space: spaces.Space) -> None:
         raise TypeError(f"{type(self).__name__} must define _build()")
@@ -184,8 +187,6 @@ class PixelSAC(_SACAgentBase):
             raise ValueError(
                 f"{type(self).__name__} needs (C, H, H) pixel observations, got {observation_space}"
             )
-        if self.cfg.bf16 and (reason := bf16_emulation(self.device)) is not None:
-            warnings.warn(f"bf16=true on {self.device}: {reason}", RuntimeWarning, stacklevel=3)
         self.encoder = ConvEncoder(
             shape[0], shape[1], feature_dim=self.cfg.feature_dim, compiled=self.cfg.compile_encoder
         )

@@ -9,6 +9,8 @@ protocol hash.
   and say so in the changelog) with ``python -m tests.repro.test_repro --regenerate``.
 - A committed record: the first 8000 env steps of a 100k state-sac run in ``results/state-sac``
   (``pisac-bench verify``) are reproduced bit for bit; a failure names the versions that differ.
+- Both comparisons with committed records hold on the kind of CPU that made them (torch's AVX512
+  kernels); elsewhere float32 rounds differently and they are expected failures (``xfail``).
 - The protocol hash is the one of protocol 1.0.
 """
 
@@ -21,7 +23,9 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
+from pisac_bench.agents.device import bf16_emulation
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.train import train
@@ -61,10 +65,26 @@ PIXEL_RUNS = {
     ),
 }
 PIXEL_RUNS["pisac"] = dataclasses.replace(PIXEL_RUNS["sac"], agent="pisac", pretrain_updates=5)
-#: The fastest encoder options (compiled FRN kernels, bf16, channels_last) are deterministic too.
+#: Whether this CPU has bf16 kernels; without them bf16 is emulated (a 20-minute test, not 2).
+NATIVE_BF16 = bf16_emulation(torch.device("cpu")) is None
+#: The fastest encoder options (compiled FRN kernels, bf16 where the CPU has it, channels_last) are
+#: deterministic too.
 PIXEL_RUNS["pisac-compiled"] = dataclasses.replace(
     PIXEL_RUNS["pisac"],
-    agent_config={"batch_size": 16, "bf16": True, "channels_last": True, "compile_encoder": True},
+    agent_config={
+        "batch_size": 16, "bf16": NATIVE_BF16, "channels_last": True, "compile_encoder": True,
+    },
+)  # fmt: skip
+#: torch's vector kernels on the CPU that made the golden and committed records (an Intel CPU with
+#: AVX-512 and AMX). Other kernels round float32 differently: on an AVX2 AMD EPYC (2026-12-18) the
+#: committed record's first evaluation, of the untrained actor, differed in the 7th digit
+#: (2.2329619509680683 against 2.232962498820885), so there the two comparisons are expected to fail.
+RECORDS_CPU_CAPABILITY = "AVX512"
+on_the_records_cpu = pytest.mark.xfail(
+    torch.backends.cpu.get_cpu_capability() != RECORDS_CPU_CAPABILITY,
+    reason=f"the records were made on a CPU with {RECORDS_CPU_CAPABILITY} kernels; this one has "
+    f"{torch.backends.cpu.get_cpu_capability()}, whose float32 rounding differs",
+    strict=False,
 )
 PIXEL_RUNS["state-sac"] = dataclasses.replace(GOLDEN, seed=11, budget_env_steps=6000)
 
@@ -119,6 +139,7 @@ def test_same_seed_twice_gives_identical_records(name, tmp_path):
     assert RunRecord(first).metrics() == RunRecord(second).metrics()
 
 
+@on_the_records_cpu
 def test_golden_record_is_reproduced(tmp_path):
     assert (GOLDEN_DIR / "evals.json").exists(), f"no golden record in {GOLDEN_DIR}; regenerate it"
     train(GOLDEN, tmp_path / "run", progress=False)
@@ -150,6 +171,7 @@ def test_a_changed_seed_or_hyperparameter_is_caught(tmp_path):
 COMMITTED = Path(__file__).resolve().parents[2] / "results/state-sac/state-sac/cartpole-swingup/seed_3"
 
 
+@on_the_records_cpu
 def test_a_committed_100k_record_is_reproduced_on_its_first_8000_env_steps():
     """``pisac-bench verify`` on a leaderboard record: a simulator or torch release that moves the
     numbers fails here, naming the versions that differ from the record's."""
