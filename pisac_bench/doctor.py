@@ -22,6 +22,7 @@ __all__ = [
     "Check",
     "checks_as_dicts",
     "compute_info",
+    "cpu_label",
     "cpu_name",
     "doctor_checks",
     "format_checks",
@@ -42,6 +43,19 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def cpu_label(compute: dict[str, Any]) -> str | None:
+    """``"<model name> (<torch's kernels>)"`` of a :func:`compute_info` dict; None if it has no CPU.
+
+    >>> cpu_label({"cpu": "AMD EPYC", "cpu_capability": "AVX2"})
+    'AMD EPYC (AVX2)'
+    >>> cpu_label({"device": "cpu"}) is None  # a record made before the CPU was recorded
+    True
+    """
+    if not compute.get("cpu"):
+        return None
+    return f"{compute['cpu']} ({compute.get('cpu_capability')})"
 
 
 def compute_info(device: str) -> dict[str, Any]:
@@ -177,11 +191,7 @@ def _bf16_check(gpu: bool) -> Check:
     device = torch.device("cuda" if gpu else "cpu")
     reason = bf16_emulation(device)
     if reason is None:
-        where = (
-            torch.cuda.get_device_name(device)
-            if gpu
-            else f"{cpu_name()} ({torch.backends.cpu.get_cpu_capability()})"
-        )
+        where = torch.cuda.get_device_name(device) if gpu else cpu_label(compute_info("cpu"))
         return Check("bf16", "ok", f"{where} has bf16 hardware (bf16=true is the fast setting)")
     return Check("bf16", "warn", reason.split(", so ")[0], "run pixel agents without bf16=true: "
                  "fp32 with compile_encoder=true is the fast setting here (benchmarks/README.md)")  # fmt: skip

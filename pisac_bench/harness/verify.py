@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pisac_bench.doctor import cpu_label
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.interrupt import sigint_stops_at_once
 from pisac_bench.harness.record_types import EvalEntry
@@ -143,15 +144,8 @@ def verify_run(
         versions=versions,
         torch_threads=(saved.get("torch_threads"), rerun_config.get("torch_threads")),
         device=(saved.get("device"), rerun_config.get("device")),
-        cpu=(_cpu_of(saved), _cpu_of(rerun_config)),
+        cpu=(cpu_label(saved.get("compute", {})), cpu_label(rerun_config.get("compute", {}))),
     )
-
-
-def _cpu_of(config: dict[str, Any]) -> str | None:
-    compute = config.get("compute", {})
-    if not compute.get("cpu"):
-        return None  # records made before pisac-bench recorded the CPU
-    return f"{compute['cpu']} ({compute.get('cpu_capability')})"
 
 
 def format_verification(result: Verification) -> str:

@@ -75,6 +75,7 @@ PIXEL_RUNS["pisac-compiled"] = dataclasses.replace(
         "batch_size": 16, "bf16": NATIVE_BF16, "channels_last": True, "compile_encoder": True,
     },
 )  # fmt: skip
+PIXEL_RUNS["state-sac"] = dataclasses.replace(GOLDEN, seed=11, budget_env_steps=6000)
 #: torch's vector kernels on the CPU that made the golden and committed records (an Intel CPU with
 #: AVX-512 and AMX). Other kernels round float32 differently: on an AVX2 AMD EPYC (2026-12-18) the
 #: committed record's first evaluation, of the untrained actor, differed in the 7th digit
@@ -86,7 +87,6 @@ on_the_records_cpu = pytest.mark.xfail(
     f"{torch.backends.cpu.get_cpu_capability()}, whose float32 rounding differs",
     strict=False,
 )
-PIXEL_RUNS["state-sac"] = dataclasses.replace(GOLDEN, seed=11, budget_env_steps=6000)
 
 
 def record_differences(expected_dir: Path, actual_dir: Path) -> list[str]:
