@@ -59,6 +59,7 @@ PRECISIONS = {
     "bf16-cl": {"bf16": True, "channels_last": True},
     # torch.compile of the encoder's input scaling and FRN+TLU layers (compiled in the warm-up)
     "fp32-compiled": {"compile_encoder": True},
+    "fp32-cl-compiled": {"channels_last": True, "compile_encoder": True},
     "bf16-cl-compiled": {"bf16": True, "channels_last": True, "compile_encoder": True},
 }
 ENCODER_ONLY = ("channels_last", "compile_encoder")
