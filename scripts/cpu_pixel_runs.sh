@@ -43,7 +43,7 @@ case "$agent" in
 esac
 # bf16 on a CPU without bf16 kernels (AVX2 only) is emulated, about 13x slower than fp32
 # (benchmarks/README.md): refuse unless ALLOW_EMULATED_BF16=1.
-if [ "${options[0]}" = bf16=true ] && [ "${ALLOW_EMULATED_BF16:-0}" != 1 ]; then
+if [[ " ${options[*]} " == *" bf16=true "* ]] && [ "${ALLOW_EMULATED_BF16:-0}" != 1 ]; then
     reason=$("$python" -c 'import torch
 from pisac_bench.agents.device import bf16_emulation
 print(bf16_emulation(torch.device("cpu")) or "")')
