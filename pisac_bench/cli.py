@@ -12,8 +12,11 @@ Subcommands:
     doctor       check what a (GPU) run needs: torch's CUDA build and the driver, rendering, a compiler
 
 Exit status: 0 done, 1 a run failed (reason in its summary.json; verify: the rerun differs),
-2 bad input, 3 agent error, 130 interrupted (``train``: a first Ctrl-C stops the run at the end of
-its episode, with a checkpoint; a second stops it at once).
+2 bad input (a damaged record file is named with its line), 3 agent error, 4 the storage refused a
+write (a full disk or quota, a read-only mount, no permission, an I/O error: the message names the
+path; the record is left as the last write before it), 5 the run directory is being trained by
+another live process (its pid and host are named), 130 interrupted (``train``: a first Ctrl-C
+stops the run at the end of its episode, with a checkpoint; a second stops it at once).
 """
 
 from __future__ import annotations
@@ -209,13 +212,17 @@ def _write_report(
     """
     from pisac_bench.harness.baselines import random_policy_returns
     from pisac_bench.harness.metric_plots import plot_training_metrics
+    from pisac_bench.harness.records import atomic_write_text
     from pisac_bench.harness.report import (
         format_report,
         load_runs,
         plot_learning_curves,
         reference_scores,
     )
+    from pisac_bench.harness.storage import check_writable
 
+    if out is not None:  # refused before the random-policy episodes, not after them
+        check_writable(out, "report directory")
     runs = load_runs(run_paths)
     references = None
     if reference_file is not None:
@@ -232,8 +239,7 @@ def _write_report(
     text = format_report(runs, random_returns, references)
     written: list[str] = []
     if out is not None:  # every file before any output, so a closed pipe (`| head`) loses none
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "report.md").write_text(text + "\n")
+        atomic_write_text(out / "report.md", text + "\n")
         written.append(f"report: {out / 'report.md'}")
         for path in plot_learning_curves(runs, out, random_returns, references):
             written.append(f"learning curve: {path}")
@@ -445,8 +451,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``pisac-bench``; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    from pisac_bench.harness.run_lock import RunDirBusy
+    from pisac_bench.harness.storage import StorageError, storage_error
+
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # the reader went away (`pisac-bench agents | head`): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    except StorageError as error:
+        print(f"pisac-bench: storage error: {error.message()}", file=sys.stderr)
+        return 4
+    except RunDirBusy as error:
+        print(f"pisac-bench: error: {error}", file=sys.stderr)
+        return 5
+    except OSError as error:
+        converted = storage_error(error, error.filename or "?", "accessing")
+        if not isinstance(converted, StorageError):
+            raise
+        print(f"pisac-bench: storage error: {converted.message()}", file=sys.stderr)
+        return 4
     except (ValueError, TypeError) as error:
         print(f"pisac-bench: error: {error}", file=sys.stderr)
         return 2
@@ -462,10 +487,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    except BrokenPipeError:  # the reader went away (`pisac-bench agents | head`): stop quietly
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 141
 
 
 if __name__ == "__main__":

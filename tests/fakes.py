@@ -134,3 +134,23 @@ def short_representation_run(agent: str, task: str, **changes):
         torch_threads=1,
     )
     return dataclasses.replace(base, **changes)
+
+
+def small_run_config(**changes) -> RunConfig:
+    """A short state-SAC run for the fake envs: cartpole-swingup, seed 3, 4000 env steps (4 episodes),
+    250 random agent steps, one update per agent step at batch 32, two sequential evaluation
+    episodes every 1000 env steps, a checkpoint every 1000; ``changes`` replace any field."""
+    base = RunConfig(
+        agent="state-sac",
+        task="cartpole-swingup",
+        seed=3,
+        budget_env_steps=4000,
+        initial_collect_agent_steps=250,
+        updates_per_agent_step=1,
+        eval_episodes=2,
+        eval_workers=0,
+        checkpoint_every_env_steps=1000,
+        agent_config={"batch_size": 32},
+        device="cpu",
+    )
+    return dataclasses.replace(base, **changes)

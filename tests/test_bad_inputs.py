@@ -242,7 +242,7 @@ def test_a_run_directory_of_another_run_is_refused(finished_run, capsys):
 def test_a_damaged_record_file_is_named(finished_run, capsys, name):
     (finished_run / name).write_text('{"status": ')
     err = _run_cli(_extend(finished_run), finished_run.parent, capsys, 2)
-    assert f"{finished_run / name} is not readable JSON" in err and "damaged" in err
+    assert f"{finished_run / name} is damaged: not readable JSON" in err
 
 
 def test_a_checkpoint_of_another_shape_is_refused(finished_run, capsys):

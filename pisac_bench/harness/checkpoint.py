@@ -25,11 +25,13 @@ import numpy as np
 import torch
 
 from pisac_bench.harness.records import atomic_write_json
+from pisac_bench.harness.storage import writing
 
 __all__ = [
     "CheckpointError",
     "LoopState",
     "METRIC_COUNTERS",
+    "checkpoint_bytes_estimate",
     "has_checkpoint",
     "load_checkpoint",
     "restore_run",
@@ -126,10 +128,46 @@ def state_sha256(state: Any) -> str:
     return digest.hexdigest()
 
 
+def _tensor_bytes(value: Any) -> int:
+    if isinstance(value, (torch.Tensor, np.ndarray)):
+        return int(value.nbytes)
+    if isinstance(value, dict):
+        return sum(_tensor_bytes(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return sum(_tensor_bytes(v) for v in value)
+    return 0
+
+
+def checkpoint_bytes_estimate(agent: Any, buffer: Any, slots: int) -> int:
+    """About how many bytes a checkpoint of ``agent`` and ``buffer`` takes with ``slots`` frames.
+
+    The agent's state (weights, optimizer moments), the replay buffer's per-step arrays, and
+    ``min(slots, capacity)`` stored frames; the files' headers are left out (a few kB).
+    """
+    frame_bytes = int(np.prod(buffer.frame_shape)) * np.dtype(buffer.frame_dtype).itemsize
+    frames = min(int(slots), int(buffer.capacity)) * frame_bytes
+    return _tensor_bytes(agent.state_dict()) + _tensor_bytes(buffer.state_arrays()) + frames
+
+
 def save_checkpoint(directory: Path, state: dict[str, Any], frames: np.ndarray) -> None:
-    """Write a checkpoint to ``directory`` atomically (see the module docstring)."""
+    """Write a checkpoint to ``directory`` atomically (see the module docstring).
+
+    Raises:
+        StorageError: the storage refused a write (full, read-only, ...): the partial
+            ``checkpoint.tmp/`` is removed and the previous checkpoint is left as it was.
+    """
     tmp = directory.with_name(directory.name + ".tmp")
-    old = directory.with_name(directory.name + ".old")
+    try:
+        with writing(tmp, "writing the checkpoint"):
+            _write_checkpoint_files(tmp, state, frames)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)  # give back the space of a partial checkpoint
+        raise
+    with writing(directory, "swapping in the checkpoint"):
+        _swap_in(tmp, directory)
+
+
+def _write_checkpoint_files(tmp: Path, state: dict[str, Any], frames: np.ndarray) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     torch.save(_to_tensors(state), tmp / "state.pt")
@@ -141,6 +179,11 @@ def save_checkpoint(directory: Path, state: dict[str, Any], frames: np.ndarray) 
         for name in ("state.pt", "frames.npy")
     }
     atomic_write_json(tmp / "manifest.json", manifest)
+
+
+def _swap_in(tmp: Path, directory: Path) -> None:
+    """Replace ``directory`` by ``tmp`` with two renames (``.old`` is loaded if killed between)."""
+    old = directory.with_name(directory.name + ".old")
     if directory.exists():
         shutil.rmtree(old, ignore_errors=True)
         directory.rename(old)

@@ -16,6 +16,7 @@ from typing import Any
 
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.report import RunData
+from pisac_bench.harness.storage import save_figure, writing
 
 __all__ = ["PLOTTED_METRICS", "metric_curve", "plot_training_metrics"]
 
@@ -63,7 +64,8 @@ def plot_training_metrics(runs: Sequence[RunData], out_dir: str | Path) -> list[
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with writing(out, "creating the directory"):
+        out.mkdir(parents=True, exist_ok=True)
     by_task: dict[str, list[tuple[RunData, list[dict[str, Any]]]]] = defaultdict(list)
     for run in runs:
         if run.status != "failed":
@@ -99,7 +101,7 @@ def plot_training_metrics(runs: Sequence[RunData], out_dir: str | Path) -> list[
         fig.suptitle(f"{label}: training metrics (windows of updates; pre-training left out)")
         fig.tight_layout()
         path = out / f"{members[0][0].file_stem}-training.png"
-        fig.savefig(path, dpi=100)
+        save_figure(fig, path, dpi=100)
         plt.close(fig)
         written.append((path, names))
     return written

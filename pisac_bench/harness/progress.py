@@ -2,7 +2,8 @@
 
 A bar or a line per evaluation, with the training rate and the time left.
 
-Everything here is about this session's wall time (``time.time()``), never about the results.
+Everything here is about this session's wall time, on the monotonic clock (``time.monotonic()``: a
+system clock that jumps moves neither the wall-time limit nor the time left), never about results.
 """
 
 from __future__ import annotations
@@ -125,7 +126,7 @@ class RunClock:
     """
 
     def __init__(self, limit_s: float | None) -> None:
-        self.started = time.time()
+        self.started = time.monotonic()
         self.limit_s = limit_s
         self.train_agent_steps = 0
         self.train_wall_s = 0.0
@@ -137,7 +138,7 @@ class RunClock:
 
     def elapsed_s(self) -> float:
         """Seconds since the run started in this session."""
-        return time.time() - self.started
+        return time.monotonic() - self.started
 
     def add_train_agent_step(self, wall_s: float) -> None:
         """Count one training agent step that took ``wall_s`` seconds."""
@@ -178,7 +179,7 @@ class RunClock:
         >>> clock.episode_ended()  # the next one is estimated at 10 s: the run goes on
         False
         """
-        now = time.time()
+        now = time.monotonic()
         self._recent_episode_wall_s.append(now - self._episode_started - self._excluded_s)
         self._episode_started, self._excluded_s = now, 0.0
         return wall_limit_reached(now - self.started, self._recent_episode_wall_s, self.limit_s)

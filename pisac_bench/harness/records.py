@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +28,7 @@ import numpy as np
 
 from pisac_bench.errors import AgentError
 from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
+from pisac_bench.harness.storage import atomic_write_text, writing
 
 __all__ = [
     "MetricWriter",
@@ -35,6 +36,7 @@ __all__ = [
     "RunRecordError",
     "atomic_write_json",
     "atomic_write_text",
+    "milestones_from_evals",
     "read_json",
 ]
 
@@ -45,21 +47,6 @@ _RECORD_FILES = ("config.json", "evals.json", "metrics.jsonl", "summary.json")
 
 class RunRecordError(ValueError):
     """A run directory is unusable for what was asked (another run's, unreadable, ...)."""
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers see the old or the new file, never a part."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _finite_or_none(value: Any) -> Any:
@@ -85,8 +72,41 @@ def read_json(path: Path) -> Any:
         raise
     except (OSError, json.JSONDecodeError) as error:
         raise RunRecordError(
-            f"{path} is not readable JSON ({error}); the run record is damaged"
+            f"{path} is damaged: not readable JSON ({error}); restore it from a copy, or set the "
+            "run directory aside and train the run again"
         ) from error
+
+
+def milestones_from_evals(evals: list[EvalEntry], where: str | Path) -> dict[str, float]:
+    """``{"100000": score}``: each milestone's score, the mean of its per-episode returns.
+
+    Derived numbers are never trusted over their source: every evaluation's ``mean_return`` must be
+    the mean of its ``returns``.
+
+    Raises:
+        RunRecordError: an evaluation's mean is not the mean of its returns (names both).
+
+    >>> milestones_from_evals([{"env_steps": 100000, "returns": [1.0, 2.0], "mean_return": 1.5,
+    ...                         "milestone": True}], "evals.json")
+    {'100000': 1.5}
+    """
+    out: dict[str, float] = {}
+    for entry in evals:
+        returns = entry.get("returns")
+        if not isinstance(returns, list) or not returns:
+            raise RunRecordError(
+                f"{where}: the evaluation at {entry.get('env_steps')} env steps has no returns"
+            )
+        mean = float(np.mean(returns))
+        if entry.get("mean_return") != mean:
+            raise RunRecordError(
+                f"{where}: the evaluation at {entry.get('env_steps')} env steps says mean return "
+                f"{entry.get('mean_return')} but its {len(returns)} episode returns average {mean}; "
+                "the record was edited or damaged"
+            )
+        if entry.get("milestone"):
+            out[str(entry["env_steps"])] = mean
+    return out
 
 
 class RunRecord:
@@ -140,16 +160,95 @@ class RunRecord:
             return read_json(self.summary_path)
         return {"status": "running", "reason": None}
 
+    def checked_milestones(self) -> dict[str, float]:
+        """The milestone scores from ``evals.json``, refused where ``summary.json`` disagrees.
+
+        Raises:
+            RunRecordError: an evaluation's mean is not its returns' mean, or the summary's
+                milestones are not those of the evaluations (both values named).
+        """
+        from_evals = milestones_from_evals(self.evals(), self.evals_path)
+        summary_record = self.summary()
+        summary = summary_record.get("milestones", {})
+        # A running run's summary (written at checkpoints) may lag its evals.json.
+        keys = set(summary) | (set(from_evals) if summary_record.get("status") != "running" else set())
+        for key in sorted(keys, key=int):
+            if summary.get(key) != from_evals.get(key):
+                raise RunRecordError(
+                    f"{self.summary_path} gives {summary.get(key)} at {key} env steps, but "
+                    f"{self.evals_path}'s episode returns give {from_evals.get(key)}; one was edited "
+                    "or damaged: restore the record from a copy, or re-run it"
+                )
+        return from_evals
+
     def status(self) -> str:
         """``running``, ``finished`` or ``failed``."""
         return str(self.summary().get("status", "running"))
 
     def metrics(self) -> list[dict[str, Any]]:
-        """The training metrics lines."""
+        """The training metrics lines.
+
+        Raises:
+            RunRecordError: a line is not a JSON object (torn or corrupt): names the file and line.
+        """
+        lines, damaged = self._metric_lines()
+        if damaged is not None:
+            raise RunRecordError(
+                f"{self.metrics_path}, line {damaged[0]}, is damaged ({damaged[1]}); restore the "
+                "file from a copy, or remove that line and the ones after it"
+            )
+        return lines
+
+    def _metric_lines(self) -> tuple[list[dict[str, Any]], tuple[int, str] | None]:
+        """The lines before the first damaged one, and (its 1-based number, why) or None."""
         if not self.metrics_path.exists():
-            return []
-        lines = self.metrics_path.read_text(encoding="utf-8").splitlines()
-        return [json.loads(line) for line in lines if line.strip()]
+            return [], None
+        lines: list[dict[str, Any]] = []
+        raw = self.metrics_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        for number, line in enumerate(raw, start=1):
+            if not line.strip():
+                continue
+            try:
+                value = json.loads(line)
+            except json.JSONDecodeError as error:
+                return lines, (number, f"not JSON: {error.msg} at column {error.colno}")
+            if not isinstance(value, dict) or not isinstance(value.get("updates"), int):
+                return lines, (number, "not a metrics object with its update count")
+            lines.append(value)
+        return lines, None
+
+    def metrics_through(self, updates: int, pretrain_updates: int) -> list[dict[str, Any]]:
+        """The metrics lines of a checkpoint with these counters; what came after is rewound.
+
+        A damaged line past the checkpoint (a torn tail: the line before it already reached the
+        checkpoint's counters) is rewound with the rest. A damaged line that may lie before it is
+        refused, with the two ways on.
+
+        Raises:
+            RunRecordError: a damaged line at or before the checkpoint.
+        """
+        total = updates + pretrain_updates
+        lines, damaged = self._metric_lines()
+        kept = [m for m in lines if m["updates"] + m.get("pretrain_updates", 0) <= total]
+        if damaged is None:
+            return kept
+        reached = bool(kept) and kept[-1]["updates"] + kept[-1].get("pretrain_updates", 0) == total
+        if reached or len(kept) < len(lines) or total == 0:
+            print(
+                f"warning: {self.metrics_path}, line {damaged[0]}, is damaged ({damaged[1]}); it "
+                f"lies past the checkpoint ({updates} updates) and is rewound with what follows",
+                file=sys.stderr,
+            )
+            return kept
+        raise RunRecordError(
+            f"{self.metrics_path}, line {damaged[0]}, is damaged ({damaged[1]}) and may hold "
+            f"metrics from before the checkpoint ({updates} updates, {pretrain_updates} "
+            f"pre-training updates), which cannot be recomputed. Either restore the file from a "
+            f"copy and run the same command again, or keep only the {len(lines)} lines before it "
+            f"(head -n {damaged[0] - 1} {self.metrics_path} > metrics.tmp && mv metrics.tmp "
+            f"{self.metrics_path}) and run it again: the run resumes with a gap in its training "
+            "metrics (its evaluations are unaffected)"
+        )
 
     # Writing.
     def write_config(self, config: ConfigRecord) -> None:
@@ -186,9 +285,10 @@ class RunRecord:
         while target.exists():
             n += 1
             target = self.dir / f"{SUPERSEDED_PREFIX}{stamp}-{n}"
-        target.mkdir()
-        for name in present:
-            os.replace(self.dir / name, target / name)
+        with writing(target, "setting the earlier try aside in"):
+            target.mkdir()
+            for name in present:
+                os.replace(self.dir / name, target / name)
         return target
 
     def mark_failed(self, reason: str) -> None:

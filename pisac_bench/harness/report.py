@@ -19,6 +19,7 @@ import numpy as np
 
 from pisac_bench.harness.record_types import ConfigRecord, EvalEntry
 from pisac_bench.harness.records import SUPERSEDED_PREFIX, RunRecord
+from pisac_bench.harness.storage import save_figure, writing
 from pisac_bench.stats import format_mean_std, mean_std
 from pisac_bench.tasks import DEFAULT_PROTOCOL, MILESTONES_ENV_STEPS, TaskSpec, task_table
 
@@ -67,10 +68,10 @@ class RunData:
         return task_table(self.protocol).get(self.task)
 
     def milestone(self, env_steps: int) -> float | None:
-        """Mean return of the evaluation at exactly ``env_steps``, if there is one."""
+        """Mean of the episode returns of the evaluation at exactly ``env_steps``, if there is one."""
         for entry in self.evals:
             if entry["env_steps"] == env_steps:
-                return float(entry["mean_return"])
+                return float(np.mean(entry["returns"]))
         return None
 
 
@@ -192,6 +193,7 @@ def load_runs(paths: Iterable[str | Path]) -> list[RunData]:
     for path in find_runs(paths):
         record = RunRecord(path)
         config, summary = record.config(), record.summary()
+        record.checked_milestones()  # the scores shown are those of evals.json's episode returns
         cfg = config["config"]
         runs.append(
             RunData(
@@ -429,7 +431,8 @@ def plot_learning_curves(
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with writing(out, "creating the directory"):
+        out.mkdir(parents=True, exist_ok=True)
     by_task: dict[str, dict[str, list[RunData]]] = defaultdict(lambda: defaultdict(list))
     for run in runs:
         if run.status != "failed" and run.evals:
@@ -438,7 +441,7 @@ def plot_learning_curves(
     for task, agents in sorted(by_task.items()):
         fig = learning_curve_figure(task, agents, random_returns, references)
         path = out / f"{next(iter(agents.values()))[0].file_stem}.png"
-        fig.savefig(path, dpi=100, bbox_inches="tight")
+        save_figure(fig, path, dpi=100, bbox_inches="tight")
         plt.close(fig)
         paths.append(path)
     return paths

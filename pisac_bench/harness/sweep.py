@@ -100,8 +100,10 @@ def _run_one(
         summary = train(config, run_dir, progress=progress, env_factory=env_factory)
     except TrainingFailed as error:
         return SweepResult(*base, "failed", str(error))
-    except (ValueError, RuntimeError) as error:
+    except (ValueError, RuntimeError) as error:  # RunDirBusy too: another process owns run_dir
         return SweepResult(*base, "failed", f"{type(error).__name__}: {error}")
+    except OSError as error:  # a StorageError names the path and what to do
+        return SweepResult(*base, "failed", f"storage: {error}")
     if finished_before:
         return SweepResult(*base, "skipped", "already finished")
     if summary.get("status") != "finished":

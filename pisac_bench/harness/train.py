@@ -17,6 +17,7 @@ Beside it: ``resume`` (the rule), ``run_setup`` (wiring), ``checkpoint``, ``reco
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 import traceback
@@ -27,6 +28,7 @@ from pisac_bench.agents.checks import AgentError, checked_act, checked_update
 from pisac_bench.agents.device import torch_threads, tune_cpu_allocator
 from pisac_bench.harness.checkpoint import (
     CheckpointError,
+    checkpoint_bytes_estimate,
     restore_run,
     save_run,
     state_sha256,
@@ -44,8 +46,11 @@ from pisac_bench.harness.progress import (
 from pisac_bench.harness.record_types import RunSummary
 from pisac_bench.harness.records import MetricWriter, RunRecord
 from pisac_bench.harness.resume import ResumePlan, check_same_device_type, plan_resume
+from pisac_bench.harness.run_lock import own_run_dir
 from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
+from pisac_bench.harness.storage import StorageError, check_free_space, storage_error
 from pisac_bench.harness.transfer import load_source_representation
+from pisac_bench.tasks import WRAPPER_SETTINGS
 from pisac_bench.validation import positive_int
 
 __all__ = ["PROGRESS_MODES", "TrainingFailed", "progress_line", "train"]
@@ -93,14 +98,19 @@ class _Session:
         self.metrics.scalar("eval/mean_return", entry["mean_return"], loop.env_steps)
 
     def checkpoint(self) -> None:
+        """The record's files, then the checkpoint, then the summary that says it was taken.
+
+        In this order a refused write (a full disk) loses nothing: files written before a
+        checkpoint that failed hold at most what a resume rewinds and recomputes.
+        """
         run = self.run
         self.metrics.flush(run.loop.counters())
-        self.saved_at_env_steps = run.loop.env_steps
+        self.record.write_evals(run.evals)
+        self.record.write_metrics(self.metrics.lines)
         save_run(
             self.record.checkpoint_dir, run.loop, run.built.agent, run.buffer, run.env, run.action_rng
         )
-        self.record.write_evals(run.evals)
-        self.record.write_metrics(self.metrics.lines)
+        self.saved_at_env_steps = run.loop.env_steps
         self.record.write_summary(self.summary("running"))
 
     def agent_step(self, obs: Any) -> tuple[Any, bool]:
@@ -190,11 +200,12 @@ def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
             record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
         )
         run.evals = [e for e in record.evals() if e["env_steps"] <= run.loop.env_steps]
-        lines = [m for m in record.metrics() if m["updates"] <= run.loop.updates]
+        lines = record.metrics_through(run.loop.updates, run.loop.pretrain_updates)
         recorded = record.config().get("torch_threads") if record.exists() else None
         threads = thread_change_warning(recorded, torch_threads())
         if threads is not None:
             print(f"warning: {record.dir}: {threads}", file=sys.stderr)
+    _check_space_for_next_checkpoint(run, record.dir)
     tensorboard = record.dir / "tensorboard" if run.config.tensorboard else None
     metrics = MetricWriter(run.config.agent, run.config.metrics_every_updates, lines, tensorboard)
     if plan.warning is not None:
@@ -217,12 +228,43 @@ def _train_to_end(session: _Session) -> str | None:
         raise session.fail(f"agent error: {error}") from error
     except (KeyboardInterrupt, CheckpointError):
         raise
+    except StorageError:
+        # Not the run's failure: its record stays as the last write left it (resumable), with the
+        # traceback beside it if the storage takes that.
+        with contextlib.suppress(OSError):
+            session.record.write_traceback(traceback.format_exc())
+        raise
+    except OSError as error:
+        converted = storage_error(error, session.record.dir, "writing in")
+        if converted is error:
+            raise session.fail(f"error during training: {_where(error)}") from error
+        with contextlib.suppress(OSError):
+            session.record.write_traceback(traceback.format_exc())
+        raise converted from error
     except Exception as error:
-        where = traceback.extract_tb(error.__traceback__)[-1]
-        reason = f"{type(error).__name__}: {error} (at {Path(where.filename).name}:{where.lineno})"
-        raise session.fail(f"error during training: {reason}") from error
+        raise session.fail(f"error during training: {_where(error)}") from error
     finally:
         session.close()
+
+
+def _where(error: BaseException) -> str:
+    """``TypeName: message (at file.py:line)`` of an error and the line that raised it."""
+    where = traceback.extract_tb(error.__traceback__)[-1]
+    return f"{type(error).__name__}: {error} (at {Path(where.filename).name}:{where.lineno})"
+
+
+def _check_space_for_next_checkpoint(run: Run, run_dir: Path) -> None:
+    """Refuse to start where the next checkpoint (estimated from the run's sizes) cannot fit."""
+    config, loop = run.config, run.loop
+    episode_env_steps = int(WRAPPER_SETTINGS["episode_env_steps"])
+    target_env_steps = min(max(loop.next_checkpoint_env_steps, loop.env_steps), config.budget_env_steps)
+    action_repeat = run.resolved.action_repeat
+    episodes = -(-target_env_steps // episode_env_steps)  # checkpoints are taken at episode ends
+    slots = episodes * (episode_env_steps // action_repeat + 1)
+    needed = checkpoint_bytes_estimate(run.built.agent, run.buffer, slots)
+    check_free_space(
+        run_dir, needed, f"its next checkpoint at about {episodes * episode_env_steps} env steps"
+    )
 
 
 def train(
@@ -250,13 +292,27 @@ def train(
     """
     mode = progress_mode(progress)
     record = RunRecord(run_dir)
-    plan = plan_resume(record, config)
-    if plan.action == "finished":
+    if plan_resume(record, config).action == "finished":  # read-only: no lock, no write
         return record.summary()
+    with own_run_dir(run_dir):
+        plan = plan_resume(record, config)  # again, as the directory's owner
+        if plan.action == "finished":
+            return record.summary()
+        return _train_owned(config, record, plan, mode, env_factory)
+
+
+def _train_owned(
+    config: RunConfig,
+    record: RunRecord,
+    plan: ResumePlan,
+    mode: str,
+    env_factory: EnvFactory | None,
+) -> RunSummary:
+    """:func:`train` once the run directory is this process's."""
     tune_cpu_allocator()
     if config.torch_threads is not None:
         torch_threads(positive_int(config.torch_threads, "torch_threads"))
-    run = build_run(config, Path(run_dir), env_factory)
+    run = build_run(config, record.dir, env_factory)
     try:
         session = _open(run, record, plan, mode)
         with stop_at_episode_end_on_sigint(session.stop, run.name):

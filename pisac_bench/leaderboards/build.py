@@ -28,11 +28,14 @@ from pisac_bench.stats import mean_std
 from pisac_bench.tasks import DEFAULT_PROTOCOL, MILESTONES_ENV_STEPS, protocol_hash, protocol_record
 
 __all__ = [
+    "HASHED_RECORD_FILES",
     "BuildRefused",
     "empty_leaderboard",
     "file_protocol",
     "measured_entries",
     "merge_entries",
+    "record_hashes",
+    "record_problems",
     "scored_entry",
     "write_leaderboard",
 ]
@@ -144,8 +147,10 @@ def measured_entries(
         record = RunRecord(path)
         try:
             config, summary = record.config(), record.summary()
-        except Exception as error:  # an unreadable record is refused, never half-read
-            refused[str(path)] = f"unreadable run record: {error}"
+            # Scores come from evals.json's episode returns; a summary that disagrees is refused.
+            summary = {**summary, "milestones": record.checked_milestones()}
+        except Exception as error:  # an unreadable or inconsistent record is refused, never half-read
+            refused[str(path)] = f"unusable run record: {error}"
             continue
         reason = _refusal(config, summary, protocol)
         if reason:
@@ -197,7 +202,8 @@ def _entry(
         {
             "run_id": f"{agent}/{task}/seed_{c['config']['seed']}",
             "seed": int(c["config"]["seed"]),
-            "config_sha256": hashlib.sha256((Path(p) / "config.json").read_bytes()).hexdigest(),
+            "config_sha256": _sha256(Path(p) / "config.json"),
+            "records_sha256": record_hashes(Path(p)),
             "device": str(c.get("device", "")),
             "dtype": str(c.get("dtype", "")),
             "versions": run_versions(c.get("versions", {})),
@@ -231,6 +237,62 @@ def _entry(
             "action_repeat": int(first["resolved"]["action_repeat"]),
         },
     )
+
+
+#: The files of a run record that a measured entry is built from, hashed into its entry.
+HASHED_RECORD_FILES = ("config.json", "evals.json", "summary.json")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def record_hashes(run_dir: Path) -> dict[str, str]:
+    """The sha256 of each of :data:`HASHED_RECORD_FILES` in ``run_dir``."""
+    return {name: _sha256(run_dir / name) for name in HASHED_RECORD_FILES}
+
+
+def record_problems(data: dict[str, Any], records_dir: str | Path) -> list[str]:
+    """What differs between ``data``'s measured entries and the run records under ``records_dir``.
+
+    Each measured run is looked up as ``records_dir/<run_id>`` (``AGENT/TASK/seed_N``, the layout
+    ``train`` and ``sweep`` write); its files' sha256 must be the entry's ``records_sha256`` (and
+    ``config_sha256``), and its score the mean of evals.json's episode returns at the budget.
+    Returns one line per problem (empty: everything matches).
+    """
+    problems = []
+    for i, entry in enumerate(data["entries"]):
+        provenance = entry["provenance"]
+        if provenance.get("kind") != "measured":
+            continue
+        scores = {s["seed"]: s["score"] for s in entry["scores"]}
+        for run in provenance["runs"]:
+            where = f"$.entries[{i}] ({run['run_id']})"
+            run_dir = Path(records_dir) / run["run_id"]
+            if not (run_dir / "config.json").is_file():
+                problems.append(f"{where}: no run record at {run_dir}")
+                continue
+            expected = {"config.json": run["config_sha256"], **run.get("records_sha256", {})}
+            if "records_sha256" not in run:
+                problems.append(
+                    f"{where}: carries no records_sha256 (built before they were); rebuild it"
+                )
+            for name, digest in sorted(expected.items()):
+                path = run_dir / name
+                actual = _sha256(path) if path.is_file() else "missing"
+                if actual != digest:
+                    problems.append(f"{where}: {path} has sha256 {actual}, the entry says {digest}")
+            try:
+                score = RunRecord(run_dir).checked_milestones().get(str(entry["budget_env_steps"]))
+            except (OSError, ValueError) as error:
+                problems.append(f"{where}: {error}")
+                continue
+            if score != scores.get(run["seed"]):
+                problems.append(
+                    f"{where}: the entry gives seed {run['seed']} {scores.get(run['seed'])}, its "
+                    f"evals.json {score}"
+                )
+    return problems
 
 
 def _source_run(config: ConfigRecord) -> dict[str, Any]:

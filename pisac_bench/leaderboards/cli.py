@@ -85,6 +85,16 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         print(
             f"{path}: valid ({len(data['entries'])} entries, protocol {data['protocol']['version']} {data['protocol']['hash']})"
         )
+        if args.records:
+            from pisac_bench.leaderboards.build import record_problems
+
+            problems = record_problems(data, args.records)
+            for problem in problems:
+                print(f"{path}: {problem}", file=sys.stderr)
+            if problems:
+                failed = True
+            else:
+                print(f"{path}: every measured entry matches its run records in {args.records}")
     return 2 if failed else 0
 
 
@@ -303,6 +313,13 @@ def add_leaderboard_parser(sub: Any) -> None:
 
     p = cmds.add_parser("validate", help="schema and consistency checks")
     p.add_argument("files", nargs="+")
+    p.add_argument(
+        "--records",
+        default=None,
+        metavar="DIR",
+        help="also check each measured entry against its run record DIR/AGENT/TASK/seed_N: the "
+        "files' sha256 and the score from evals.json's episode returns",
+    )
     p.set_defaults(func=_cmd_validate)
 
     _add_reading_commands(cmds)

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from pisac_bench.harness.storage import atomic_write_text, save_figure, writing
 from pisac_bench.leaderboards.aggregate import (
     METRICS,
     agent_label,
@@ -238,7 +239,7 @@ def _plot_profiles(
     ax.legend(handles, agents, loc="lower left", fontsize=7)
     ax.set_title(f"Performance profiles at {name} env steps")
     profile_png = out_dir / f"profiles_{name}.png"
-    fig.savefig(profile_png, bbox_inches="tight", dpi=110)
+    save_figure(fig, profile_png, bbox_inches="tight", dpi=110)
     plt.close(fig)
     return profile_png
 
@@ -287,7 +288,7 @@ def _plot_aggregates(
         y=1.0 + 0.5 / len(agents),
     )
     aggregate_png = out_dir / f"aggregates_{name}.png"
-    fig.savefig(aggregate_png, bbox_inches="tight", dpi=110)
+    save_figure(fig, aggregate_png, bbox_inches="tight", dpi=110)
     plt.close(fig)
     profile_png = _plot_profiles(matrices, agents, colors, name, out_dir, reps)
     return [aggregate_png, profile_png]
@@ -325,7 +326,8 @@ def render_html(
     """Write the HTML page and its PNG plots (in ``<stem>_files/`` beside it); returns the files."""
     out_file = Path(out_file)
     assets = out_file.with_name(out_file.stem + "_files")
-    assets.mkdir(parents=True, exist_ok=True)
+    with writing(assets, "creating the directory"):
+        assets.mkdir(parents=True, exist_ok=True)
     pngs: list[Path] = []
     for budget in MILESTONES_ENV_STEPS:
         pngs += _plot_aggregates(data, budget, aggregate_tasks, assets, reps)
@@ -368,5 +370,5 @@ in environment steps. Click a column header to sort (or link to <code>?sort=TASK
 </body>
 </html>
 """
-    out_file.write_text(page, encoding="utf-8")
+    atomic_write_text(out_file, page)
     return [out_file, *pngs]

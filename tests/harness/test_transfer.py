@@ -187,6 +187,9 @@ def test_leaderboard_entries_of_transfer_runs_name_the_source(source, target, tm
     summary = json.loads((run_dir / "summary.json").read_text())
     summary.update(status="finished", milestones={"100000": 321.0})
     (run_dir / "summary.json").write_text(json.dumps(summary))
+    evals = json.loads((run_dir / "evals.json").read_text())
+    evals.append({"env_steps": 100_000, "returns": [321.0], "mean_return": 321.0, "milestone": True})
+    (run_dir / "evals.json").write_text(json.dumps(evals))
     board = tmp_path / "transfer.json"
     assert (
         main(["leaderboard", "build", str(run_dir), "-o", str(board), "--protocol", "representation"])

@@ -240,6 +240,9 @@ def test_runs_with_different_agent_options_need_separate_names(tmp_path):
                 "versions": {"pisac-bench": "0.1.0"},
             }
         )
+        record.write_evals(
+            [{"env_steps": 100_000, "returns": [1.0], "mean_return": 1.0, "milestone": True}]
+        )
         record.write_summary({"status": "finished", "milestones": {"100000": 1.0}})
     with pytest.raises(ValueError, match="different agent options"):
         measured_entries([tmp_path])

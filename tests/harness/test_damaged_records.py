@@ -1,0 +1,126 @@
+"""Damaged record files are named with their line; published numbers come from their source.
+
+A torn metrics line past the checkpoint is rewound on resume (the resumed run then equals an
+uninterrupted one); one that may lie before it is refused with the two ways on. A summary.json
+whose milestone disagrees with evals.json's episode returns is refused by report and leaderboard
+build, naming both values; each measured entry carries the sha256 of its record files, and
+``leaderboard validate --records`` recomputes them.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from pisac_bench.cli import main
+from pisac_bench.harness.records import RunRecord, RunRecordError
+from pisac_bench.harness.train import train
+from pisac_bench.leaderboards.build import measured_entries, record_hashes
+from tests.fakes import make_fake_env, small_run_config
+
+ROOT = Path(__file__).resolve().parents[2]
+#: A committed finished state-SAC record at 100k env steps, and the leaderboard built from them.
+COMMITTED_RUNS = ROOT / "results" / "state-sac"
+COMMITTED_RUN = COMMITTED_RUNS / "state-sac" / "cartpole-swingup" / "seed_0"
+COMMITTED_BOARD = ROOT / "leaderboards" / "measured.json"
+
+
+def _stopped_run(tmp_path: Path, budget: int = 2000) -> tuple[Path, object]:
+    """A fake run trained to ``budget`` env steps (finished there, with a checkpoint), and the
+    config that extends it to 3000."""
+    run_dir = tmp_path / "run"
+    train(small_run_config(budget_env_steps=budget), run_dir, progress=False, env_factory=make_fake_env)
+    return run_dir, small_run_config(budget_env_steps=3000)
+
+
+def test_a_torn_line_is_named_with_its_file_and_line(tmp_path):
+    run_dir, _ = _stopped_run(tmp_path)
+    path = run_dir / "metrics.jsonl"
+    lines = path.read_text().splitlines()
+    lines[1] = lines[1][: len(lines[1]) // 2]
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(RunRecordError, match=rf"{path}, line 2, is damaged \(not JSON"):
+        RunRecord(run_dir).metrics()
+
+
+def test_a_torn_tail_past_the_checkpoint_is_rewound_and_the_resume_is_exact(tmp_path, capsys):
+    run_dir, extended = _stopped_run(tmp_path)
+    path = run_dir / "metrics.jsonl"
+    with path.open("a") as handle:  # a line written after the checkpoint, cut by a crash
+        handle.write('{"updates": 99999, "pretrain_updates": 0, "agent_st')
+    n = len(path.read_text().splitlines())
+    train(extended, run_dir, progress=False, env_factory=make_fake_env)
+    err = capsys.readouterr().err
+    assert f"{path}, line {n}, is damaged" in err and "is rewound with what follows" in err
+    reference = tmp_path / "reference"
+    train(small_run_config(budget_env_steps=2000), reference, progress=False, env_factory=make_fake_env)
+    train(extended, reference, progress=False, env_factory=make_fake_env)
+    assert path.read_bytes() == (reference / "metrics.jsonl").read_bytes()
+    assert (run_dir / "evals.json").read_bytes() == (reference / "evals.json").read_bytes()
+
+
+def test_a_torn_line_before_the_checkpoint_is_refused_with_the_two_ways_on(tmp_path):
+    run_dir, extended = _stopped_run(tmp_path)
+    path = run_dir / "metrics.jsonl"
+    text = path.read_text()
+    path.write_text(text[: len(text) - 20])  # the last line, the checkpoint's, cut
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    with pytest.raises(RunRecordError, match="restore the file from a copy") as caught:
+        train(extended, run_dir, progress=False, env_factory=make_fake_env)
+    message = str(caught.value)
+    n = len(text.splitlines())
+    assert f"line {n}, is damaged" in message and f"head -n {n - 1} {path}" in message
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
+
+
+def _copy_committed(tmp_path: Path) -> Path:
+    root = tmp_path / "records"
+    target = root / "state-sac" / "cartpole-swingup" / "seed_0"
+    shutil.copytree(COMMITTED_RUN, target, ignore=shutil.ignore_patterns("checkpoint*"))
+    return root
+
+
+def test_an_edited_summary_score_is_refused_by_build_and_report_naming_both(tmp_path, capsys):
+    root = _copy_committed(tmp_path)
+    run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    true_score = summary["milestones"]["100000"]
+    summary["milestones"]["100000"] = true_score + 123
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+    _, refused = measured_entries([root], skip_refused=True)
+    (reason,) = refused.values()
+    assert str(true_score + 123) in reason and str(true_score) in reason
+    board = tmp_path / "board.json"
+    assert main(["leaderboard", "build", str(root), "-o", str(board)]) == 2
+    assert not board.exists()
+    assert main(["report", str(root), "--random-episodes", "0"]) == 2
+    err = capsys.readouterr().err
+    assert f"gives {true_score + 123} at 100000 env steps" in err and str(true_score) in err
+
+
+def test_an_edited_mean_return_is_refused(tmp_path):
+    root = _copy_committed(tmp_path)
+    run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"
+    evals = json.loads((run_dir / "evals.json").read_text())
+    evals[-1]["mean_return"] += 1.0
+    (run_dir / "evals.json").write_text(json.dumps(evals))
+    with pytest.raises(RunRecordError, match="episode returns average"):
+        RunRecord(run_dir).checked_milestones()
+
+
+def test_entries_carry_their_record_hashes_and_validate_recomputes_them(tmp_path, capsys):
+    assert main(["leaderboard", "validate", str(COMMITTED_BOARD), "--records", str(COMMITTED_RUNS)]) == 0
+    entry = json.loads(COMMITTED_BOARD.read_text())["entries"][0]
+    run = entry["provenance"]["runs"][0]
+    assert run["records_sha256"] == record_hashes(COMMITTED_RUNS / run["run_id"])
+    root = tmp_path / "records"
+    shutil.copytree(COMMITTED_RUNS, root, ignore=shutil.ignore_patterns("checkpoint*"))
+    edited = root / run["run_id"] / "evals.json"
+    edited.write_text(edited.read_text().replace("\n", "\n ", 1))  # same numbers, other bytes
+    capsys.readouterr()
+    assert main(["leaderboard", "validate", str(COMMITTED_BOARD), "--records", str(root)]) == 2
+    err = capsys.readouterr().err
+    assert f"{edited} has sha256" in err and run["records_sha256"]["evals.json"] in err
