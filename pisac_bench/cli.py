@@ -22,15 +22,19 @@ stops the run at the end of its episode, with a checkpoint; a second stops it at
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from pisac_bench.errors import AgentError
 from pisac_bench.harness.interrupt import RunInterrupted
+from pisac_bench.harness.remote_run import local_view
+from pisac_bench.harness.store import RemoteStore, is_remote, join_root, local_path
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
 
 __all__ = ["main"]
@@ -175,7 +179,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         address=args.address,
         on_result=show,
         progress=args.progress,
+        max_retries=args.max_retries,
     )
+    results = [r for r in results if r.outcome != "superseded"]  # their retries' results count
     failed = [r for r in results if r.outcome == "failed"]
     skipped = sum(r.outcome == "skipped" for r in results)
     stopped = sum(r.outcome == "stopped" for r in results)
@@ -190,12 +196,36 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     )
     finished = [r.run_dir for r in results if r.outcome != "failed"]
     if finished and not args.no_report:
-        out = Path(args.root) / "report"
-        _write_report(finished, out)
+        _write_report(finished, join_root(args.root, "report"))
     return 1 if failed else 0
 
 
 def _write_report(
+    run_paths: Sequence[str | Path],
+    out: str | Path | None,
+    random_episodes: int = 10,
+    reference_file: str | None = None,
+    reference_agents: Sequence[str] = (),
+) -> None:
+    """:func:`_write_local_report` of run paths that may be store URIs, into ``out`` (a URI too)."""
+    with contextlib.ExitStack() as stack:
+        local_paths = [stack.enter_context(local_view(p)) for p in run_paths]
+        if out is None or not is_remote(out):
+            _write_local_report(
+                local_paths, None if out is None else local_path(out), random_episodes,
+                reference_file, reference_agents,
+            )  # fmt: skip
+            return
+        staged = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="pisac-bench-report-")))
+        _write_local_report(local_paths, staged, random_episodes, reference_file, reference_agents)
+        store = RemoteStore(str(out))
+        for path in sorted(staged.rglob("*")):
+            if path.is_file():
+                store.put_file(path, path.relative_to(staged).as_posix())
+        print(f"report uploaded to {out}")
+
+
+def _write_local_report(
     run_paths: Sequence[str | Path],
     out: Path | None,
     random_episodes: int = 10,
@@ -253,24 +283,31 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from pisac_bench.harness.verify import format_verification, verify_run
 
     env_steps = parse_env_steps(args.env_steps) if args.env_steps is not None else None
-    result = verify_run(args.run_dir, env_steps)
+    with local_view(args.run_dir) as run_dir:  # a store's record: its files, pulled
+        result = verify_run(run_dir, env_steps)
+    result.run_dir = str(args.run_dir)
     print(format_verification(result))
     return 0 if result.identical else 1
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    from pisac_bench.harness.config import parse_env_steps
     from pisac_bench.harness.records import RunRecord
+
+    with local_view(args.run_a) as run_a, local_view(args.run_b) as run_b:
+        return _track(args, RunRecord(run_a), RunRecord(run_b))
+
+
+def _track(args: argparse.Namespace, *records: Any) -> int:
+    from pisac_bench.harness.config import parse_env_steps
     from pisac_bench.harness.tracking import format_tracking, metric_tracking
 
-    records = [RunRecord(path) for path in (args.run_a, args.run_b)]
     for record in records:
         if not record.exists():
             raise ValueError(f"{record.dir} holds no run record (config.json missing)")
     limit = parse_env_steps(args.env_steps) if args.env_steps is not None else None
     a, b = records
     rows = metric_tracking(a.metrics(), b.metrics(), limit)
-    print(f"A: {a.dir}\nB: {b.dir}\n")
+    print(f"A: {args.run_a}\nB: {args.run_b}\n")
     print(format_tracking(rows, "A", "B"))
     returns_b = {e["env_steps"]: e["mean_return"] for e in b.evals()}
     print("| env steps | return A | return B |\n| --- | --- | --- |")
@@ -295,7 +332,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
         raise ValueError(f"--random-episodes must be 0 (off) or more, got {args.random_episodes}")
     _write_report(
         args.runs,
-        Path(args.out) if args.out else None,
+        args.out,
         args.random_episodes,
         args.references,
         args.reference_agents,
@@ -374,6 +411,13 @@ def _add_run_commands(sub: Any) -> None:
     )
     p.add_argument(
         "--address", default=None, help="ray backend: cluster address (default: start a local Ray)"
+    )
+    p.add_argument(
+        "--max-retries",
+        type=int,
+        default=3,
+        help="ray backend: retries of a run whose worker or node died (default 3); a retry resumes "
+        "from the run's last committed checkpoint",
     )
     _add_run_options(p)
     p.set_defaults(func=_cmd_sweep)

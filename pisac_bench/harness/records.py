@@ -112,8 +112,15 @@ def milestones_from_evals(evals: list[EvalEntry], where: str | Path) -> dict[str
 class RunRecord:
     """Reads and writes the files of one run directory."""
 
-    def __init__(self, run_dir: str | Path) -> None:
+    def __init__(self, run_dir: str | Path, sink: Any = None) -> None:
         self.dir = Path(run_dir)
+        self.sink = sink
+        """Where each written file is also pushed: a :class:`~pisac_bench.harness.remote_run.RemoteSink`
+        for a run whose record lives in a store (None: the directory is the record)."""
+
+    def _written(self, path: Path) -> None:
+        if self.sink is not None:
+            self.sink.pushed(path)
 
     # Paths.
     @property
@@ -254,21 +261,25 @@ class RunRecord:
     def write_config(self, config: ConfigRecord) -> None:
         """Write ``config.json``."""
         atomic_write_json(self.config_path, config)
+        self._written(self.config_path)
 
     def write_evals(self, evals: list[EvalEntry]) -> None:
         """Rewrite ``evals.json``."""
         atomic_write_json(self.evals_path, evals)
+        self._written(self.evals_path)
 
     def write_metrics(self, lines: list[dict[str, Any]]) -> None:
         """Rewrite ``metrics.jsonl`` with ``lines``."""
         text = "".join(json.dumps(_finite_or_none(line)) + "\n" for line in lines)
         atomic_write_text(self.metrics_path, text)
+        self._written(self.metrics_path)
 
     def write_summary(self, summary: RunSummary) -> None:
         """Rewrite ``summary.json`` (``status`` must be one of :data:`STATUSES`)."""
         if summary.get("status") not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {summary.get('status')!r}")
         atomic_write_json(self.summary_path, {**summary, "updated_unix_s": time.time()})
+        self._written(self.summary_path)
 
     def set_aside(self) -> Path | None:
         """Move the record's files into ``superseded-<UTC time>/``; returns it (None: no files).
@@ -301,6 +312,7 @@ class RunRecord:
         """Write ``traceback.txt`` (the full traceback of a failure); returns its path."""
         path = self.dir / "traceback.txt"
         atomic_write_text(path, text)
+        self._written(path)
         return path
 
 

@@ -22,6 +22,7 @@ from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.evaluation import worker_context
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.resume import plan_resume
+from pisac_bench.harness.store import is_remote, join_root
 
 __all__ = ["SweepResult", "default_run_dir", "plan_sweep", "run_sweep"]
 
@@ -31,9 +32,22 @@ def agent_slug(agent: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", agent)
 
 
-def default_run_dir(root: str | Path, agent: str, task: str, seed: int) -> Path:
-    """``ROOT/<agent>/<task>/seed_<N>``."""
-    return Path(root) / agent_slug(agent) / task / f"seed_{seed}"
+def default_run_dir(root: str | Path, agent: str, task: str, seed: int) -> Any:
+    """``ROOT/<agent>/<task>/seed_<N>``: a path, or a URI under a store's root URI."""
+    return join_root(root, agent_slug(agent), task, f"seed_{seed}")
+
+
+def _finished_before(run_dir: str, config: RunConfig) -> bool:
+    """Whether the run is finished with at least ``config``'s budget (its record read where it is)."""
+    from pisac_bench.harness.remote_run import local_view
+
+    if is_remote(run_dir):
+        from pisac_bench.harness.store import RemoteStore
+
+        if RemoteStore(run_dir).read_bytes("config.json") is None:
+            return False
+    with local_view(run_dir) as local:
+        return plan_resume(RunRecord(local), config).action == "finished"
 
 
 @dataclass
@@ -41,7 +55,8 @@ class SweepResult:
     """What happened to one run of a sweep.
 
     ``outcome`` is finished, skipped (already finished), stopped (at its wall-time limit,
-    checkpointed: re-run the sweep to continue it) or failed.
+    checkpointed: re-run the sweep to continue it), failed, or superseded (an attempt that lost
+    its run to a retry elsewhere: that retry's result is the run's).
     """
 
     agent: str
@@ -69,6 +84,26 @@ def plan_sweep(
     return plan
 
 
+def run_memory_bytes(config: RunConfig) -> int:
+    """The memory one run asks Ray for: its replay buffer at capacity, plus 2 GB for the rest.
+
+    Pixel runs store one 3x84x84 frame per slot (21,168 bytes: 2.1 GB at the protocol's 100k
+    slots); state runs a few hundred bytes. Ray then places no more runs on a node than fit.
+
+    >>> round(run_memory_bytes(RunConfig(agent="sac", task="cartpole-swingup")) / 1e9, 2)
+    4.12
+    >>> round(run_memory_bytes(RunConfig(agent="state-sac", task="cartpole-swingup")) / 1e9, 2)
+    2.0
+    """
+    from pisac_bench.agents import resolve_agent_class
+    from pisac_bench.harness.config import REPLAY_CAPACITY
+
+    capacity = int(config.replay_capacity or REPLAY_CAPACITY)
+    pixels = getattr(resolve_agent_class(config.agent), "obs_kind", "pixels") == "pixels"
+    per_slot = 3 * 84 * 84 + 40 if pixels else 0
+    return 2 * 10**9 + capacity * per_slot
+
+
 def ray_resources(config: RunConfig, cluster_gpus: float) -> dict[str, int]:
     """The Ray resources one run asks for: its torch threads as CPUs, and a GPU when it uses one.
 
@@ -91,19 +126,24 @@ def ray_resources(config: RunConfig, cluster_gpus: float) -> dict[str, int]:
 def _run_one(
     config: RunConfig, run_dir: str, progress: str, env_factory: Callable[..., Any] | None = None
 ) -> SweepResult:
+    from pisac_bench.harness.remote_run import RunSuperseded
     from pisac_bench.harness.train import TrainingFailed, train
 
     base = (config.agent, config.task, config.seed, run_dir)
     try:
         # Finished with at least this budget: skipped. With a smaller one: extended (or run again).
-        finished_before = plan_resume(RunRecord(run_dir), config).action == "finished"
+        finished_before = _finished_before(run_dir, config)
         summary = train(config, run_dir, progress=progress, env_factory=env_factory)
     except TrainingFailed as error:
         return SweepResult(*base, "failed", str(error))
+    except RunSuperseded as error:  # a zombie attempt: the retry that won goes on
+        return SweepResult(*base, "superseded", str(error))
     except (ValueError, RuntimeError) as error:  # RunDirBusy too: another process owns run_dir
         return SweepResult(*base, "failed", f"{type(error).__name__}: {error}")
     except OSError as error:  # a StorageError names the path and what to do
         return SweepResult(*base, "failed", f"storage: {error}")
+    except Exception as error:  # never an aborted sweep: the other runs go on
+        return SweepResult(*base, "failed", f"unexpected {type(error).__name__}: {error}")
     if finished_before:
         return SweepResult(*base, "skipped", "already finished")
     if summary.get("status") != "finished":
@@ -165,8 +205,13 @@ def _run_ray(
     progress: str,
     address: str | None,
     env_factory: Callable[..., Any] | None,
+    max_retries: int = 3,
 ) -> None:
-    """The runs as Ray tasks, each asking for its CPUs and GPU (:func:`ray_resources`)."""
+    """The runs as Ray tasks, each asking for its CPUs, GPU and memory.
+
+    The resources are :func:`ray_resources` and :func:`run_memory_bytes`; a task whose worker or
+    node dies is retried ``max_retries`` times, and resumes from its run's last checkpoint.
+    """
     try:
         import ray
     except ImportError:
@@ -177,13 +222,27 @@ def _run_ray(
     try:
         cluster_gpus = float(ray.cluster_resources().get("GPU", 0.0))
         pending = []
+        which = {}
         for config, run_dir in plan:
             resources = ray_resources(config, cluster_gpus)
-            remote = ray.remote(num_cpus=resources["num_cpus"], num_gpus=resources["num_gpus"])(_run_one)
-            pending.append(remote.remote(config, str(run_dir), progress, env_factory))
+            remote = ray.remote(
+                num_cpus=resources["num_cpus"],
+                num_gpus=resources["num_gpus"],
+                memory=run_memory_bytes(config),
+                max_retries=max_retries,  # a lost node: the retry resumes from the last commit
+                retry_exceptions=False,
+            )(_run_one)
+            ref = remote.remote(config, str(run_dir), progress, env_factory)
+            which[ref] = (config, str(run_dir))
+            pending.append(ref)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
-            done(ray.get(ready[0]))
+            try:
+                done(ray.get(ready[0]))
+            except Exception as error:  # a RayError, the last retry's node loss: that run failed
+                config, run_dir = which[ready[0]]
+                base = (config.agent, config.task, config.seed, run_dir)
+                done(SweepResult(*base, "failed", f"{type(error).__name__}: {error}"))
     finally:
         if started_here:
             ray.shutdown()
@@ -198,6 +257,7 @@ def run_sweep(
     on_result: Any = None,
     progress: str = "lines",
     env_factory: Callable[..., Any] | None = None,
+    max_retries: int = 3,
 ) -> list[SweepResult]:
     """Run every planned run; ``on_result(result)`` is called as each ends.
 
@@ -232,6 +292,8 @@ def run_sweep(
         _run_pool(plan, workers, done, progress, env_factory)
         return results
     if backend == "ray":
-        _run_ray(plan, done, progress, address, env_factory)
+        if max_retries < 0:
+            raise ValueError(f"max_retries must be >= 0, got {max_retries}")
+        _run_ray(plan, done, progress, address, env_factory, max_retries)
         return results
     raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")

@@ -45,10 +45,12 @@ from pisac_bench.harness.progress import (
 )
 from pisac_bench.harness.record_types import RunSummary
 from pisac_bench.harness.records import MetricWriter, RunRecord
+from pisac_bench.harness.remote_run import RunSuperseded, train_remote
 from pisac_bench.harness.resume import ResumePlan, check_same_device_type, plan_resume
 from pisac_bench.harness.run_lock import own_run_dir
 from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
 from pisac_bench.harness.storage import StorageError, check_free_space, storage_error
+from pisac_bench.harness.store import is_remote, local_path
 from pisac_bench.harness.transfer import load_source_representation
 from pisac_bench.tasks import WRAPPER_SETTINGS
 from pisac_bench.validation import positive_int
@@ -110,6 +112,8 @@ class _Session:
         save_run(
             self.record.checkpoint_dir, run.loop, run.built.agent, run.buffer, run.env, run.action_rng
         )
+        if self.record.sink is not None:  # a store's run: upload and commit it (the fence)
+            self.record.sink.push_checkpoint(self.record.checkpoint_dir)
         self.saved_at_env_steps = run.loop.env_steps
         self.record.write_summary(self.summary("running"))
 
@@ -226,7 +230,7 @@ def _train_to_end(session: _Session) -> str | None:
         return session.loop()
     except AgentError as error:
         raise session.fail(f"agent error: {error}") from error
-    except (KeyboardInterrupt, CheckpointError):
+    except (KeyboardInterrupt, CheckpointError, RunSuperseded):
         raise
     except StorageError:
         # Not the run's failure: its record stays as the last write left it (resumable), with the
@@ -273,8 +277,13 @@ def train(
     *,
     progress: bool | str | None = None,
     env_factory: EnvFactory | None = None,
+    sink: Any = None,
 ) -> RunSummary:
     """Train and evaluate one run into ``run_dir``; resume it if it has a checkpoint.
+
+    ``run_dir`` may be a store's URI (``s3://bucket/runs/AGENT/TASK/seed_N``): the run then trains
+    in a node-local staging directory and pushes its record and checkpoints to the store
+    (:mod:`pisac_bench.harness.remote_run`, which passes ``sink``).
 
     ``progress`` is one of :data:`PROGRESS_MODES`, or True (bar), False (off), None (auto).
     ``env_factory`` builds the envs as ``make_env`` does (the default; tests pass fakes).
@@ -290,11 +299,13 @@ def train(
         CheckpointError: the checkpoint is damaged (the record is left as it was).
         ValueError: invalid config (unknown task or agent, bad setting).
     """
+    if is_remote(run_dir) and sink is None:
+        return train_remote(config, str(run_dir), progress=progress, env_factory=env_factory)
     mode = progress_mode(progress)
-    record = RunRecord(run_dir)
+    record = RunRecord(local_path(run_dir), sink=sink)
     if plan_resume(record, config).action == "finished":  # read-only: no lock, no write
         return record.summary()
-    with own_run_dir(run_dir):
+    with own_run_dir(record.dir):
         plan = plan_resume(record, config)  # again, as the directory's owner
         if plan.action == "finished":
             return record.summary()

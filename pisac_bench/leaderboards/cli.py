@@ -7,6 +7,7 @@ error (exit status 2) and nothing is written. Files are written atomically.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -34,6 +35,7 @@ def _budget(text: str) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
+    from pisac_bench.harness.remote_run import local_view
     from pisac_bench.leaderboards.build import (
         empty_leaderboard,
         file_protocol,
@@ -54,12 +56,14 @@ def _cmd_build(args: argparse.Namespace) -> int:
             )
     else:
         base = empty_leaderboard(args.description or "", args.protocol or DEFAULT_PROTOCOL)
-    entries, refused = measured_entries(
-        args.runs,
-        skip_refused=args.skip_refused,
-        agent_name=args.agent_name,
-        protocol=file_protocol(base),
-    )
+    with contextlib.ExitStack() as stack:  # a store's records: their files, pulled byte for byte
+        runs = [stack.enter_context(local_view(path)) for path in args.runs]
+        entries, refused = measured_entries(
+            runs,
+            skip_refused=args.skip_refused,
+            agent_name=args.agent_name,
+            protocol=file_protocol(base),
+        )
     for path, reason in refused.items():
         print(f"skipped {path}: {reason}")
     if not entries:

@@ -1,0 +1,149 @@
+"""A sweep on a real multi-node Ray cluster survives losing the node its run trains on.
+
+Three ``ray start`` processes on loopback, each in its own working directory with its own staging
+directory (nothing shared but the network): a head with no CPUs (so no run lands there), node B,
+and node A, which joins once the run trains on B. The run's record lives on an S3 endpoint on
+loopback (moto's server). After the run's first checkpoint commit, node B's processes are killed
+(its process group, by pid); Ray retries the task on node A, which resumes from the newest verified
+commit. Judged against a reference run of the same config on a local disk: the same evaluations,
+byte for byte. Slow (about two minutes): the cluster's start and Ray's node-death detection.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+pytest.importorskip("s3fs")
+moto_server = pytest.importorskip("moto.server")
+
+from pisac_bench.harness.store import RemoteStore  # noqa: E402
+from pisac_bench.harness.sweep import run_sweep  # noqa: E402
+from pisac_bench.harness.train import train  # noqa: E402
+from tests.fakes import make_fake_env, small_run_config  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = small_run_config(budget_env_steps=12_000, checkpoint_every_env_steps=1000, torch_threads=1)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _ray_start(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Popen:
+    cwd.mkdir(parents=True, exist_ok=True)
+    command = [str(Path(sys.executable).with_name("ray")), "start", "--block", *args]
+    log = (cwd / "ray-start.log").open("w")
+    return subprocess.Popen(command, cwd=cwd, env=env, stdout=log, stderr=log, start_new_session=True)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)  # ray start, its raylet and the node's workers
+    except ProcessLookupError:
+        pass
+    proc.wait()
+
+
+def _wait_for(predicate, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_path):
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    host, s3_port = server.get_host_and_port()
+    aws = {
+        "AWS_ENDPOINT_URL": f"http://{host}:{s3_port}",
+        "AWS_ACCESS_KEY_ID": "testing",
+        "AWS_SECRET_ACCESS_KEY": "testing",
+        "AWS_DEFAULT_REGION": "us-east-1",
+    }
+    saved = {k: os.environ.get(k) for k in aws}
+    os.environ.update(aws)
+    procs: list[subprocess.Popen] = []
+    try:
+        import fsspec
+
+        fsspec.filesystem("s3").mkdir("cluster")
+        uri = "s3://cluster/runs/state-sac/cartpole-swingup/seed_3"
+        base_env = {**os.environ, **aws, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+        base_env.pop("RAY_ADDRESS", None)
+        port = _free_port()
+        common = ["--num-cpus", "{cpus}", "--object-store-memory", "80000000", "--disable-usage-stats"]
+
+        def node(name: str, cpus: int, *extra: str) -> subprocess.Popen:
+            env = {**base_env, "PISAC_BENCH_STAGING": str(tmp_path / name / "staging")}
+            args = [a.format(cpus=cpus) for a in common] + list(extra)
+            proc = _ray_start(args, tmp_path / name, env)
+            procs.append(proc)
+            return proc
+
+        node("head", 0, "--head", "--port", str(port), "--include-dashboard", "false",
+             "--temp-dir", str(tmp_path / "ray-tmp"))  # fmt: skip
+        address = f"127.0.0.1:{port}"
+        time.sleep(3)
+        node_b = node("b", 1, "--address", address)
+
+        results: list = []
+        sweep = threading.Thread(
+            target=lambda: results.extend(
+                run_sweep([(CONFIG, uri)], backend="ray", address=address, progress="off",
+                          env_factory=make_fake_env, max_retries=2)  # fmt: skip
+            )
+        )
+        sweep.start()
+        store = RemoteStore(uri)
+        _wait_for(lambda: store.read_bytes("config.json") is not None, 180, "the run to start on B")
+        node("a", 1, "--address", address)
+        _wait_for(
+            lambda: store.read_bytes("checkpoints/commit-000001.json") is not None,
+            120,
+            "the first commit",
+        )
+        killed_at = time.monotonic()
+        _kill_group(node_b)
+        sweep.join(timeout=400)
+        assert not sweep.is_alive(), "the sweep did not end"
+        (result,) = results
+        assert result.outcome == "finished", result.detail
+        attempts = [json.loads(store.read_bytes(k)) for k in store.list_files("attempts")]
+        assert len(attempts) == 2
+        first, second = sorted(attempts, key=lambda a: a["started_unix_s"])
+        assert first["ended"] is None  # killed with its node
+        assert second["ended"] == "finished" and second["from_generation"] >= 1
+        resumed_after_s = second["started_unix_s"] - (time.time() - (time.monotonic() - killed_at))
+        print(f"\nkill -> resume on node A: {resumed_after_s:.1f} s")
+
+        reference = tmp_path / "reference"
+        train(CONFIG, reference, progress=False, env_factory=make_fake_env)
+        assert store.read_bytes("evals.json") == (reference / "evals.json").read_bytes()
+        assert store.read_bytes("metrics.jsonl") == (reference / "metrics.jsonl").read_bytes()
+    finally:
+        for proc in reversed(procs):
+            _kill_group(proc)
+        server.stop()
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
