@@ -5,7 +5,8 @@ Layout under the run's URI (``s3://bucket/runs/AGENT/TASK/seed_N``)::
     config.json evals.json metrics.jsonl summary.json traceback.txt   the record, as on a disk
     checkpoints/gen-000003/{state.pt,frames.npy,manifest.json}          a checkpoint's objects
     checkpoints/commit-000003.json                                      its commit (written last)
-    attempts/<UTC start>-<host>-<pid>.json                              one per attempt: how it ended
+    attempts/<UTC start>-<host>-<pid>.json                              one per attempt: how it ended,
+                                                                        and each checkpoint's upload s
 
 How an attempt runs (:func:`train_remote`):
 1. the staging directory (``$PISAC_BENCH_STAGING`` or ``~/.cache/pisac-bench/staging``, one
@@ -216,7 +217,8 @@ class RemoteSink:
                 "and writes nothing more"
             )
         self.generation = gen
-        self.upload_s.append(time.perf_counter() - started)
+        self.upload_s.append(round(time.perf_counter() - started, 3))
+        self.attempt["checkpoint_upload_s"] = self.upload_s
         if gen > 2:  # keep the two newest generations: a commit that fails to verify has one before
             self.store.delete(f"checkpoints/gen-{gen - 2:06d}")
 

@@ -218,7 +218,18 @@ def _run_ray(
         raise ValueError("the ray backend needs ray: pip install 'pisac-bench[ray]'") from None
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        try:
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as error:  # RayError is an Exception
+            raise ValueError(
+                f"cannot start or reach the Ray cluster {address or '(local)'}: {error}"
+            ) from None
+        except Exception as error:
+            if type(error).__module__.startswith("ray"):
+                raise ValueError(
+                    f"cannot start or reach the Ray cluster {address or '(local)'}: {error}"
+                ) from None
+            raise
     try:
         cluster_gpus = float(ray.cluster_resources().get("GPU", 0.0))
         pending = []

@@ -14,10 +14,12 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -58,11 +60,13 @@ def _kill_group(proc: subprocess.Popen) -> None:
     proc.wait()
 
 
-def _wait_for(predicate, timeout_s: float, what: str) -> None:
+def _wait_for(predicate, timeout_s: float, what: str, alive: threading.Thread) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
+        if time.monotonic() > deadline or not alive.is_alive():
+            raise AssertionError(
+                f"{what}: did not happen (the sweep {'runs' if alive.is_alive() else 'ended'})"
+            )
         time.sleep(0.2)
 
 
@@ -78,14 +82,23 @@ def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_pat
         "AWS_SECRET_ACCESS_KEY": "testing",
         "AWS_DEFAULT_REGION": "us-east-1",
     }
-    saved = {k: os.environ.get(k) for k in aws}
+    saved = {k: os.environ.get(k) for k in [*aws, "RAY_AUTH_TOKEN_PATH"]}
     os.environ.update(aws)
     procs: list[subprocess.Popen] = []
+    cleanup: list[str] = []
     try:
         import fsspec
 
         fsspec.filesystem("s3").mkdir("cluster")
         uri = "s3://cluster/runs/state-sac/cartpole-swingup/seed_3"
+        # Ray's token authentication, as on a real cluster: one token, on every node and here.
+        ray_bin = str(Path(sys.executable).with_name("ray"))
+        home = tmp_path / "token-home"
+        home.mkdir()
+        generate = [ray_bin, "get-auth-token", "--generate"]
+        token_env = {k: v for k, v in os.environ.items() if k != "RAY_AUTH_TOKEN_PATH"}
+        subprocess.run(generate, env={**token_env, "HOME": str(home)}, capture_output=True, check=True)
+        os.environ["RAY_AUTH_TOKEN_PATH"] = str(home / ".ray" / "auth_token")
         base_env = {**os.environ, **aws, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
         base_env.pop("RAY_ADDRESS", None)
         port = _free_port()
@@ -98,27 +111,38 @@ def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_pat
             procs.append(proc)
             return proc
 
-        node("head", 0, "--head", "--port", str(port), "--include-dashboard", "false",
-             "--temp-dir", str(tmp_path / "ray-tmp"))  # fmt: skip
+        # A short --temp-dir: Ray's socket paths must stay under 108 bytes.
+        ray_tmp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")
+        cleanup.append(ray_tmp)
+        head = node("head", 0, "--head", "--port", str(port), "--include-dashboard", "false",
+                    "--temp-dir", ray_tmp)  # fmt: skip
         address = f"127.0.0.1:{port}"
-        time.sleep(3)
+        time.sleep(5)
+        assert head.poll() is None, (tmp_path / "head" / "ray-start.log").read_text()[-2000:]
         node_b = node("b", 1, "--address", address)
 
         results: list = []
         sweep = threading.Thread(
             target=lambda: results.extend(
-                run_sweep([(CONFIG, uri)], backend="ray", address=address, progress="off",
-                          env_factory=make_fake_env, max_retries=2)  # fmt: skip
+                run_sweep(
+                    [(CONFIG, uri)],
+                    backend="ray",
+                    address=address,
+                    progress="off",
+                    env_factory=make_fake_env,
+                    max_retries=2,
+                )  # fmt: skip
             )
         )
         sweep.start()
         store = RemoteStore(uri)
-        _wait_for(lambda: store.read_bytes("config.json") is not None, 180, "the run to start on B")
+        _wait_for(lambda: store.read_bytes("config.json") is not None, 180, "the run starts on B", sweep)
         node("a", 1, "--address", address)
         _wait_for(
             lambda: store.read_bytes("checkpoints/commit-000001.json") is not None,
             120,
             "the first commit",
+            sweep,
         )
         killed_at = time.monotonic()
         _kill_group(node_b)
@@ -141,6 +165,8 @@ def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_pat
     finally:
         for proc in reversed(procs):
             _kill_group(proc)
+        for path in cleanup:
+            shutil.rmtree(path, ignore_errors=True)
         server.stop()
         for key, value in saved.items():
             if value is None:
