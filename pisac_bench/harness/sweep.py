@@ -20,6 +20,7 @@ from typing import Any
 
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.evaluation import worker_context
+from pisac_bench.harness.ray_preflight import check_root_is_shared
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.resume import plan_resume
 from pisac_bench.harness.store import is_remote, join_root
@@ -231,6 +232,10 @@ def _run_ray(
                 ) from None
             raise
     try:
+        if plan:  # ROOT/AGENT/TASK/seed_N: the root is three levels up from a run
+            run_dir = str(plan[0][1])
+            root = run_dir.rstrip("/").rsplit("/", 3)[0]
+            check_root_is_shared(ray, root, address)
         cluster_gpus = float(ray.cluster_resources().get("GPU", 0.0))
         pending = []
         which = {}

@@ -45,9 +45,16 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _ray_start(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Popen:
+def _ray_start(
+    args: list[str], cwd: Path, env: dict[str, str], private_tmpfs: Path | None = None
+) -> subprocess.Popen:
+    """``ray start --block ARGS`` in ``cwd``; with ``private_tmpfs``, in a mount namespace of its
+    own where an empty tmpfs covers that directory (a node that does not share it)."""
     cwd.mkdir(parents=True, exist_ok=True)
     command = [str(Path(sys.executable).with_name("ray")), "start", "--block", *args]
+    if private_tmpfs is not None:
+        script = f'mount -t tmpfs tmpfs "{private_tmpfs}" && exec "$@"'
+        command = ["unshare", "-m", "--propagation", "private", "sh", "-c", script, "sh", *command]
     log = (cwd / "ray-start.log").open("w")
     return subprocess.Popen(command, cwd=cwd, env=env, stdout=log, stderr=log, start_new_session=True)
 
@@ -58,6 +65,18 @@ def _kill_group(proc: subprocess.Popen) -> None:
     except ProcessLookupError:
         pass
     proc.wait()
+
+
+def _wait_for_nodes(address: str, count: int) -> None:
+    """Until the cluster has ``count`` alive nodes (a driver connected only to count them)."""
+    ray.init(address=address, log_to_driver=False)
+    try:
+        deadline = time.monotonic() + 120
+        while sum(n["Alive"] for n in ray.nodes()) < count:
+            assert time.monotonic() < deadline, "the nodes did not join"
+            time.sleep(0.5)
+    finally:
+        ray.shutdown()
 
 
 def _wait_for(predicate, timeout_s: float, what: str, alive: threading.Thread) -> None:
@@ -104,10 +123,14 @@ def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_pat
         port = _free_port()
         common = ["--num-cpus", "{cpus}", "--object-store-memory", "80000000", "--disable-usage-stats"]
 
-        def node(name: str, cpus: int, *extra: str) -> subprocess.Popen:
+        local_root = tmp_path / "local-root"  # node B sees an empty tmpfs there
+        local_root.mkdir()
+        private = os.geteuid() == 0 and shutil.which("unshare") is not None
+
+        def node(name: str, cpus: int, *extra: str, tmpfs: Path | None = None) -> subprocess.Popen:
             env = {**base_env, "PISAC_BENCH_STAGING": str(tmp_path / name / "staging")}
             args = [a.format(cpus=cpus) for a in common] + list(extra)
-            proc = _ray_start(args, tmp_path / name, env)
+            proc = _ray_start(args, tmp_path / name, env, tmpfs)
             procs.append(proc)
             return proc
 
@@ -119,7 +142,14 @@ def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_pat
         address = f"127.0.0.1:{port}"
         time.sleep(5)
         assert head.poll() is None, (tmp_path / "head" / "ray-start.log").read_text()[-2000:]
-        node_b = node("b", 1, "--address", address)
+        node_b = node("b", 1, "--address", address, tmpfs=local_root if private else None)
+        if private:  # a local root that node B does not share is refused before anything trains
+            local_run = str(local_root / "state-sac" / "cartpole-swingup" / "seed_3")
+            _wait_for_nodes(address, 2)
+            with pytest.raises(ValueError, match="is not shared by the Ray cluster's 2 nodes"):
+                run_sweep([(CONFIG, local_run)], backend="ray", address=address, progress="off",
+                          env_factory=make_fake_env)  # fmt: skip
+            assert not any(local_root.iterdir())
 
         results: list = []
         sweep = threading.Thread(
