@@ -510,11 +510,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunDirBusy as error:
         print(f"pisac-bench: error: {error}", file=sys.stderr)
         return 5
-    except OSError as error:
+    except FileNotFoundError as error:
+        print(f"pisac-bench: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # a storage refusal by errno, or a store's (credentials, endpoint)
         converted = storage_error(error, error.filename or "?", "accessing")
-        if not isinstance(converted, StorageError):
-            raise
-        print(f"pisac-bench: storage error: {converted.message()}", file=sys.stderr)
+        text = (
+            converted.message()
+            if isinstance(converted, StorageError)
+            else f"{type(error).__name__}: {error}"
+        )
+        print(f"pisac-bench: storage error: {text}", file=sys.stderr)
         return 4
     except (ValueError, TypeError) as error:
         print(f"pisac-bench: error: {error}", file=sys.stderr)
