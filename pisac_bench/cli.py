@@ -504,27 +504,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
-    except StorageError as error:
-        print(f"pisac-bench: storage error: {error.message()}", file=sys.stderr)
+    except (FileNotFoundError, ValueError, TypeError) as error:
+        print(f"pisac-bench: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # a StorageError, a refusal by errno, a store's (credentials, endpoint)
+        converted = storage_error(error, error.filename or "?", "accessing")
+        text = (
+            str(converted) if isinstance(converted, StorageError) else f"{type(error).__name__}: {error}"
+        )
+        print(f"pisac-bench: storage error: {text}", file=sys.stderr)
         return 4
     except RunDirBusy as error:
         print(f"pisac-bench: error: {error}", file=sys.stderr)
         return 5
-    except FileNotFoundError as error:
-        print(f"pisac-bench: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:  # a storage refusal by errno, or a store's (credentials, endpoint)
-        converted = storage_error(error, error.filename or "?", "accessing")
-        text = (
-            converted.message()
-            if isinstance(converted, StorageError)
-            else f"{type(error).__name__}: {error}"
-        )
-        print(f"pisac-bench: storage error: {text}", file=sys.stderr)
-        return 4
-    except (ValueError, TypeError) as error:
-        print(f"pisac-bench: error: {error}", file=sys.stderr)
-        return 2
     except AgentError as error:
         print(f"pisac-bench: agent error: {error}", file=sys.stderr)
         return 3

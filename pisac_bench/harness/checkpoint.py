@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from pisac_bench.harness.records import atomic_write_json
-from pisac_bench.harness.storage import writing
+from pisac_bench.harness.storage import file_sha256, writing
 
 __all__ = [
     "CheckpointError",
@@ -64,14 +64,6 @@ class LoopState:
     def counters(self) -> dict[str, int]:
         """The counters that go with each metrics line (:data:`METRIC_COUNTERS`)."""
         return {name: getattr(self, name) for name in METRIC_COUNTERS}
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _to_tensors(value: Any) -> Any:
@@ -175,7 +167,7 @@ def _write_checkpoint_files(tmp: Path, state: dict[str, Any], frames: np.ndarray
         frames.flush()
     np.save(tmp / "frames.npy", np.asarray(frames))
     manifest = {
-        name: {"bytes": (tmp / name).stat().st_size, "sha256": _sha256(tmp / name)}
+        name: {"bytes": (tmp / name).stat().st_size, "sha256": file_sha256(tmp / name)}
         for name in ("state.pt", "frames.npy")
     }
     atomic_write_json(tmp / "manifest.json", manifest)
@@ -235,7 +227,7 @@ def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
                 f"checkpoint file {path} is truncated or altered ({size} bytes, manifest says "
                 f"{expected.get('bytes')}); {hint}"
             )
-        if _sha256(path) != expected.get("sha256"):
+        if file_sha256(path) != expected.get("sha256"):
             raise CheckpointError(
                 f"checkpoint file {path} is corrupt (sha256 differs from the manifest); {hint}"
             )

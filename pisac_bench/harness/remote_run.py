@@ -42,6 +42,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from pisac_bench.harness.storage import file_sha256
 from pisac_bench.harness.store import RemoteStore, is_remote
 
 __all__ = [
@@ -69,14 +70,6 @@ def staging_dir(uri: str) -> Path:
     base = Path(os.environ.get("PISAC_BENCH_STAGING") or Path.home() / ".cache/pisac-bench/staging")
     digest = hashlib.sha256(uri.rstrip("/").encode()).hexdigest()[:16]
     return base / f"{uri.rstrip('/').rsplit('/', 1)[-1]}-{digest}"
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _commits(store: RemoteStore) -> list[int]:
@@ -112,7 +105,7 @@ def _pull_checkpoint(store: RemoteStore, checkpoint_dir: Path) -> int:
             except FileNotFoundError:
                 bad = f"{key} is missing"
                 break
-            if _sha256(tmp / name) != files.get(name):
+            if file_sha256(tmp / name) != files.get(name):
                 bad = f"{key} does not match its commit's sha256"
                 break
         if bad is not None:
@@ -205,7 +198,7 @@ class RemoteSink:
         files = {}
         for name in CHECKPOINT_FILES:
             self.store.put_file(checkpoint_dir / name, f"checkpoints/gen-{gen:06d}/{name}")
-            files[name] = _sha256(checkpoint_dir / name)
+            files[name] = file_sha256(checkpoint_dir / name)
         commit = {"generation": gen, "files": files, "attempt": self.attempt, "unix_s": time.time()}
         if not self.store.create_bytes(
             f"checkpoints/commit-{gen:06d}.json", json.dumps(commit).encode()

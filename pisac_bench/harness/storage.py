@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import io
 import os
 import shutil
@@ -30,6 +31,7 @@ __all__ = [
     "StorageError",
     "atomic_write_bytes",
     "atomic_write_text",
+    "file_sha256",
     "save_figure",
     "check_free_space",
     "check_writable",
@@ -103,6 +105,15 @@ def writing(path: str | Path, doing: str = "writing") -> Iterator[None]:
         if converted is error:
             raise
         raise converted from error
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 (hex) of a file, read in 4 MB blocks."""
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 22), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:

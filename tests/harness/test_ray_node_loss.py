@@ -12,7 +12,6 @@ byte for byte. Slow (about two minutes): the cluster's start and Ray's node-deat
 from __future__ import annotations
 
 import json
-import logging
 import os
 import shutil
 import signal
@@ -28,12 +27,13 @@ import pytest
 
 ray = pytest.importorskip("ray")
 pytest.importorskip("s3fs")
-moto_server = pytest.importorskip("moto.server")
+pytest.importorskip("moto.server")
 
 from pisac_bench.harness.store import RemoteStore  # noqa: E402
 from pisac_bench.harness.sweep import run_sweep  # noqa: E402
 from pisac_bench.harness.train import train  # noqa: E402
 from tests.fakes import make_fake_env, small_run_config  # noqa: E402
+from tests.s3_endpoint import s3_endpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = small_run_config(budget_env_steps=12_000, checkpoint_every_env_steps=1000, torch_threads=1)
@@ -91,24 +91,15 @@ def _wait_for(predicate, timeout_s: float, what: str, alive: threading.Thread) -
 
 @pytest.mark.slow
 def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_path):
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    host, s3_port = server.get_host_and_port()
-    aws = {
-        "AWS_ENDPOINT_URL": f"http://{host}:{s3_port}",
-        "AWS_ACCESS_KEY_ID": "testing",
-        "AWS_SECRET_ACCESS_KEY": "testing",
-        "AWS_DEFAULT_REGION": "us-east-1",
-    }
-    saved = {k: os.environ.get(k) for k in [*aws, "RAY_AUTH_TOKEN_PATH"]}
-    os.environ.update(aws)
+    with s3_endpoint("cluster") as aws:
+        _lose_a_node(tmp_path, aws)
+
+
+def _lose_a_node(tmp_path: Path, aws: dict[str, str]) -> None:
+    saved = {"RAY_AUTH_TOKEN_PATH": os.environ.get("RAY_AUTH_TOKEN_PATH")}
     procs: list[subprocess.Popen] = []
     cleanup: list[str] = []
     try:
-        import fsspec
-
-        fsspec.filesystem("s3").mkdir("cluster")
         uri = "s3://cluster/runs/state-sac/cartpole-swingup/seed_3"
         # Ray's token authentication, as on a real cluster: one token, on every node and here.
         ray_bin = str(Path(sys.executable).with_name("ray"))
@@ -197,7 +188,6 @@ def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_pat
             _kill_group(proc)
         for path in cleanup:
             shutil.rmtree(path, ignore_errors=True)
-        server.stop()
         for key, value in saved.items():
             if value is None:
                 os.environ.pop(key, None)

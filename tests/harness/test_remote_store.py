@@ -9,15 +9,13 @@ objects fail their sha256, and the readers (report, leaderboard build) on a stor
 from __future__ import annotations
 
 import json
-import logging
-import os
 import shutil
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("s3fs")
-moto_server = pytest.importorskip("moto.server")
+pytest.importorskip("moto.server")
 
 from pisac_bench.cli import main  # noqa: E402
 from pisac_bench.harness.records import RunRecord  # noqa: E402
@@ -30,6 +28,7 @@ from pisac_bench.harness.remote_run import (  # noqa: E402
 from pisac_bench.harness.store import RemoteStore  # noqa: E402
 from pisac_bench.harness.train import train  # noqa: E402
 from tests.fakes import make_fake_env, small_run_config  # noqa: E402
+from tests.s3_endpoint import s3_endpoint as s3_endpoint_env  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 BUCKET = "pisac-bench-test"
@@ -37,31 +36,9 @@ BUCKET = "pisac-bench-test"
 
 @pytest.fixture(scope="module")
 def s3_endpoint():
-    """A moto S3 server on a free loopback port, with its endpoint in the standard variables."""
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # no line per request
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    host, port = server.get_host_and_port()
-    saved = {
-        k: os.environ.get(k)
-        for k in ("AWS_ENDPOINT_URL", "AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY", "AWS_DEFAULT_REGION")
-    }
-    os.environ.update(
-        AWS_ENDPOINT_URL=f"http://{host}:{port}",
-        AWS_ACCESS_KEY_ID="testing",
-        AWS_SECRET_ACCESS_KEY="testing",
-        AWS_DEFAULT_REGION="us-east-1",
-    )
-    import fsspec
-
-    fsspec.filesystem("s3").mkdir(BUCKET)
-    yield f"s3://{BUCKET}"
-    server.stop()
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
+    """The loopback S3 endpoint of tests/s3_endpoint.py, with the test bucket."""
+    with s3_endpoint_env(BUCKET):
+        yield f"s3://{BUCKET}"
 
 
 @pytest.fixture

@@ -21,22 +21,11 @@ import pytest
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.train import train
-from tests.fakes import make_fake_env
+from tests.fakes import make_fake_env, small_run_config
 
 ROOT = Path(__file__).resolve().parents[2]
 
-STATE = RunConfig(
-    agent="state-sac",
-    task="cartpole-swingup",
-    seed=3,
-    budget_env_steps=4000,
-    initial_collect_agent_steps=250,
-    updates_per_agent_step=1,
-    eval_episodes=2,
-    eval_workers=0,
-    checkpoint_every_env_steps=1000,
-    agent_config={"batch_size": 32},
-)
+STATE = small_run_config()  # state-sac, seed 3, 4000 env steps, a checkpoint every 1000
 PIXELS = RunConfig(
     agent="sac",
     task="cartpole-swingup",
