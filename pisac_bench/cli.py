@@ -15,7 +15,8 @@ Exit status: 0 done, 1 a run failed (reason in its summary.json; verify: the rer
 2 bad input (a damaged record file is named with its line), 3 agent error, 4 the storage refused a
 write (a full disk or quota, a read-only mount, no permission, an I/O error: the message names the
 path; the record is left as the last write before it), 5 the run directory is being trained by
-another live process (its pid and host are named), 130 interrupted (``train``: a first Ctrl-C
+another live process (its pid and host are named), or another attempt of a store's run committed
+its next checkpoint first (this one stops, superseded), 130 interrupted (``train``: a first Ctrl-C
 stops the run at the end of its episode, with a checkpoint; a second stops it at once).
 """
 
@@ -33,7 +34,7 @@ from typing import Any
 
 from pisac_bench.errors import AgentError
 from pisac_bench.harness.interrupt import RunInterrupted
-from pisac_bench.harness.remote_run import local_view
+from pisac_bench.harness.remote_run import RunSuperseded, local_view
 from pisac_bench.harness.store import RemoteStore, is_remote, join_root, local_path
 from pisac_bench.tasks import PROTOCOL_VERSION, TASKS, protocol_hash
 
@@ -514,7 +515,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         print(f"pisac-bench: storage error: {text}", file=sys.stderr)
         return 4
-    except RunDirBusy as error:
+    except (RunDirBusy, RunSuperseded) as error:  # another process or attempt owns the run
         print(f"pisac-bench: error: {error}", file=sys.stderr)
         return 5
     except AgentError as error:
