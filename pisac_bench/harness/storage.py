@@ -130,6 +130,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as handle:
+                os.fchmod(handle.fileno(), 0o644)  # mkstemp's 0600 would hide it from a team's readers
                 handle.write(data)
                 handle.flush()
                 os.fsync(handle.fileno())
