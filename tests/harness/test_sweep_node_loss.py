@@ -7,6 +7,10 @@ loopback (moto's server). After the run's first checkpoint commit, node B's proc
 (its process group, by pid); Ray retries the task on node A, which resumes from the newest verified
 commit. Judged against a reference run of the same config on a local disk: the same evaluations,
 byte for byte. Slow (about two minutes): the cluster's start and Ray's node-death detection.
+
+This module's name sorts after test_sweep.py on purpose: once this process has been a driver of a
+token-authenticated cluster, Ray keeps that token, and a later local ``ray.init()`` in the same
+process fails to start its own cluster (seen with Ray 2.61).
 """
 
 from __future__ import annotations
@@ -96,7 +100,8 @@ def test_a_run_survives_losing_its_node_and_ends_as_an_uninterrupted_run(tmp_pat
 
 
 def _lose_a_node(tmp_path: Path, aws: dict[str, str]) -> None:
-    saved = {"RAY_AUTH_TOKEN_PATH": os.environ.get("RAY_AUTH_TOKEN_PATH")}
+    # ray.init(address=...) leaves RAY_ADDRESS in this process's environment: restored after.
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN_PATH", "RAY_ADDRESS")}
     procs: list[subprocess.Popen] = []
     cleanup: list[str] = []
     try:
