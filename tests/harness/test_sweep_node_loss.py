@@ -7,10 +7,6 @@ loopback (moto's server). After the run's first checkpoint commit, node B's proc
 (its process group, by pid); Ray retries the task on node A, which resumes from the newest verified
 commit. Judged against a reference run of the same config on a local disk: the same evaluations,
 byte for byte. Slow (about two minutes): the cluster's start and Ray's node-death detection.
-
-This module's name sorts after test_sweep.py on purpose: once this process has been a driver of a
-token-authenticated cluster, Ray keeps that token, and a later local ``ray.init()`` in the same
-process fails to start its own cluster (seen with Ray 2.61).
 """
 
 from __future__ import annotations
@@ -106,14 +102,14 @@ def _lose_a_node(tmp_path: Path, aws: dict[str, str]) -> None:
     cleanup: list[str] = []
     try:
         uri = "s3://cluster/runs/state-sac/cartpole-swingup/seed_3"
-        # Ray's token authentication, as on a real cluster: one token, on every node and here.
+        # Ray's token authentication, as on a real cluster: the machine's one token (made if
+        # missing, as a bare ray.init() makes it), read by every node and by this driver; a driver
+        # process keeps the token it first read, so a second token would fail here.
         ray_bin = str(Path(sys.executable).with_name("ray"))
-        home = tmp_path / "token-home"
-        home.mkdir()
-        generate = [ray_bin, "get-auth-token", "--generate"]
-        token_env = {k: v for k, v in os.environ.items() if k != "RAY_AUTH_TOKEN_PATH"}
-        subprocess.run(generate, env={**token_env, "HOME": str(home)}, capture_output=True, check=True)
-        os.environ["RAY_AUTH_TOKEN_PATH"] = str(home / ".ray" / "auth_token")
+        env_now = {k: v for k, v in os.environ.items() if k != "RAY_AUTH_TOKEN_PATH"}
+        subprocess.run(
+            [ray_bin, "get-auth-token", "--generate"], env=env_now, capture_output=True, check=True
+        )
         base_env = {**os.environ, **aws, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
         base_env.pop("RAY_ADDRESS", None)
         port = _free_port()
