@@ -103,13 +103,12 @@ class RemoteStore:
         """The store path of ``rel`` (relative to the prefix)."""
         return f"{self.base}/{rel}" if rel else self.base
 
-    def _call(self, what: str, call: Callable[[], _T]) -> _T:
+    def _call(self, call: Callable[[], _T]) -> _T:
+        """``call()``, tried again after a transient error (:data:`STORE_TRIES` tries in all)."""
         for attempt in range(STORE_TRIES):
             try:
                 return call()
-            except FileNotFoundError:
-                raise
-            except FileExistsError:
+            except (FileNotFoundError, FileExistsError):
                 raise
             except Exception as error:
                 if attempt == STORE_TRIES - 1 or not _transient(error):
@@ -120,13 +119,13 @@ class RemoteStore:
     def read_bytes(self, rel: str) -> bytes | None:
         """The object ``rel``, or None if there is none."""
         try:
-            return self._call(f"read {rel}", lambda: self.fs.cat_file(self.key(rel)))
+            return self._call(lambda: self.fs.cat_file(self.key(rel)))
         except FileNotFoundError:
             return None
 
     def write_bytes(self, rel: str, data: bytes) -> None:
         """Write ``rel`` whole (an object store's PUT replaces an object atomically)."""
-        self._call(f"write {rel}", lambda: self.fs.pipe_file(self.key(rel), data))
+        self._call(lambda: self.fs.pipe_file(self.key(rel), data))
 
     def create_bytes(self, rel: str, data: bytes) -> bool:
         """Create ``rel`` only if it does not exist; False if it does (someone else created it)."""
@@ -137,7 +136,7 @@ class RemoteStore:
             return True
 
         try:
-            return self._call(f"create {rel}", create)
+            return self._call(create)
         except FileExistsError:
             return False
 
@@ -145,7 +144,7 @@ class RemoteStore:
         """Every object under ``rel``, as keys relative to the prefix (sorted)."""
         self.fs.invalidate_cache()
         try:
-            found = self._call(f"list {rel}", lambda: self.fs.find(self.key(rel)))
+            found = self._call(lambda: self.fs.find(self.key(rel)))
         except FileNotFoundError:
             return []
         prefix = self.base + "/"
@@ -153,17 +152,17 @@ class RemoteStore:
 
     def put_file(self, local: Path, rel: str) -> None:
         """Upload ``local`` to ``rel``."""
-        self._call(f"upload {rel}", lambda: self.fs.put_file(str(local), self.key(rel)))
+        self._call(lambda: self.fs.put_file(str(local), self.key(rel)))
 
     def get_file(self, rel: str, local: Path) -> None:
         """Download ``rel`` to ``local`` (its directory is created)."""
         local.parent.mkdir(parents=True, exist_ok=True)
-        self._call(f"download {rel}", lambda: self.fs.get_file(self.key(rel), str(local)))
+        self._call(lambda: self.fs.get_file(self.key(rel), str(local)))
 
     def delete(self, rel: str) -> None:
         """Remove the objects under ``rel`` (none: nothing happens)."""
         try:
-            self._call(f"delete {rel}", lambda: self.fs.rm(self.key(rel), recursive=True))
+            self._call(lambda: self.fs.rm(self.key(rel), recursive=True))
         except FileNotFoundError:
             pass
 

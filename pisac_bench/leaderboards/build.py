@@ -7,7 +7,6 @@ grouped by agent, agent options and task; each group gives one entry per milesto
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -16,6 +15,7 @@ from typing import Any
 from pisac_bench.harness.record_types import ConfigRecord, RunSummary
 from pisac_bench.harness.records import RunRecord, atomic_write_text
 from pisac_bench.harness.report import find_runs
+from pisac_bench.harness.storage import file_sha256
 from pisac_bench.leaderboards.validate import (
     SCHEMA_VERSION,
     LeaderboardInvalid,
@@ -202,7 +202,7 @@ def _entry(
         {
             "run_id": f"{agent}/{task}/seed_{c['config']['seed']}",
             "seed": int(c["config"]["seed"]),
-            "config_sha256": _sha256(Path(p) / "config.json"),
+            "config_sha256": file_sha256(Path(p) / "config.json"),
             "records_sha256": record_hashes(Path(p)),
             "device": str(c.get("device", "")),
             "dtype": str(c.get("dtype", "")),
@@ -243,13 +243,9 @@ def _entry(
 HASHED_RECORD_FILES = ("config.json", "evals.json", "summary.json")
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def record_hashes(run_dir: Path) -> dict[str, str]:
     """The sha256 of each of :data:`HASHED_RECORD_FILES` in ``run_dir``."""
-    return {name: _sha256(run_dir / name) for name in HASHED_RECORD_FILES}
+    return {name: file_sha256(run_dir / name) for name in HASHED_RECORD_FILES}
 
 
 def record_problems(data: dict[str, Any], records_dir: str | Path) -> list[str]:
@@ -279,7 +275,7 @@ def record_problems(data: dict[str, Any], records_dir: str | Path) -> list[str]:
                 )
             for name, digest in sorted(expected.items()):
                 path = run_dir / name
-                actual = _sha256(path) if path.is_file() else "missing"
+                actual = file_sha256(path) if path.is_file() else "missing"
                 if actual != digest:
                     problems.append(f"{where}: {path} has sha256 {actual}, the entry says {digest}")
             try:
