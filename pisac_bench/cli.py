@@ -492,13 +492,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _numerics_of(args: argparse.Namespace) -> str | None:
+    """The numerics mode a command's runs need: ``--numerics``, or the record's for ``verify``."""
+    if getattr(args, "numerics", None):
+        return str(args.numerics)
+    if args.command == "verify" and not is_remote(args.run_dir):
+        config = Path(args.run_dir) / "config.json"
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            return str(json.loads(config.read_text()).get("config", {}).get("numerics", "fast"))
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``pisac-bench``; returns the exit status."""
+    """Run ``pisac-bench``; returns the exit status.
+
+    As a command (``argv`` None), a run in ``--numerics portable`` (or the verification of such a
+    record) first restarts itself with the mode's settings, before torch loads
+    (:func:`pisac_bench.numerics.restart_with_settings`); called with ``argv``, it refuses such a
+    run where the settings are not in force.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     from pisac_bench.harness.run_lock import RunDirBusy
     from pisac_bench.harness.storage import StorageError, storage_error
+    from pisac_bench.numerics import NumericsError, restart_with_settings
 
+    mode = _numerics_of(args)
+    if argv is None and mode is not None:
+        try:
+            restart_with_settings(mode, sys.argv[1:])
+        except NumericsError as error:
+            print(f"pisac-bench: error: {error}", file=sys.stderr)
+            return 2
     try:
         return int(args.func(args))
     except BrokenPipeError:  # the reader went away (`pisac-bench agents | head`): stop quietly

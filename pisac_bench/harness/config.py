@@ -56,7 +56,11 @@ NOT_IDENTITY = (
 )
 #: Identity fields added after the first records: left out of the identity at these defaults, so
 #: the records made before them keep theirs.
-IDENTITY_DEFAULTS: dict[str, Any] = {"protocol": DEFAULT_PROTOCOL, "init_representation": None}
+IDENTITY_DEFAULTS: dict[str, Any] = {
+    "protocol": DEFAULT_PROTOCOL,
+    "init_representation": None,
+    "numerics": "fast",
+}
 
 
 @dataclass
@@ -114,6 +118,10 @@ class RunConfig:
     runs); the run stays ``running`` and the same command continues it (for time-limited jobs)."""
     video_env_steps: tuple[int, ...] = ()
     """Evaluation points (env steps) at which to record one episode as MP4 (needs opencv)."""
+    numerics: str = "fast"
+    """fast (each library's fastest kernels for this CPU: repeats bit for bit on this kind of CPU)
+    or portable (kernels pinned so the run repeats bit for bit on any x86-64 CPU with AVX2, Intel
+    or AMD; fp32, CPU only, slower: pisac_bench.numerics). Part of the run's identity."""
 
     def identity(self) -> dict[str, Any]:
         """What must match for a run directory to be this run's (the budget may grow)."""

@@ -78,6 +78,9 @@ class ConfigRecord(TypedDict, total=False):
     render: dict[str, Any]
     dtype: str
     torch_threads: int
+    numerics: dict[str, Any]
+    """The numerics mode, the CPU and its flags, the kernels and libraries in use and the
+    settings that move them (:func:`pisac_bench.numerics.numerics_record`)."""
     machine: dict[str, str]
     init_representation: dict[str, Any]
     """The source of a frozen representation (task transfer), when the run started from one."""

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from pisac_bench.harness.config import RunConfig, parse_env_steps
+from pisac_bench.numerics import MODES
 
 __all__ = ["add_run_options", "field_docs", "key_values", "run_config_from_args"]
 
@@ -28,6 +29,8 @@ __all__ = ["add_run_options", "field_docs", "key_values", "run_config_from_args"
 _IDENTITY = ("agent", "task", "seed")
 #: Option names that differ from the field's.
 _OPTION_NAMES = {"budget_env_steps": "--env-steps"}
+#: Fields with a fixed set of values.
+_CHOICES = {"numerics": MODES}
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -110,6 +113,8 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
             kwargs.update(type=_env_steps, metavar="ENV_STEPS")
         else:
             kwargs["type"] = kind
+        if item.name in _CHOICES:
+            kwargs["choices"] = _CHOICES[item.name]
         parser.add_argument(_option(item.name), **kwargs)
     parser.add_argument(
         "--action-repeat",

@@ -27,6 +27,7 @@ from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
 from pisac_bench.harness.run_evals import RunEvaluator, check_video_points
 from pisac_bench.harness.schedule import EvalSchedule
 from pisac_bench.harness.transfer import check_target, frozen_agent_config
+from pisac_bench.numerics import numerics_record
 from pisac_bench.replay import ReplayBuffer, replay_for_spaces
 from pisac_bench.tasks import DEFAULT_PROTOCOL, protocol_record, task_table
 from pisac_bench.wrappers.settings import EnvSettings
@@ -252,6 +253,7 @@ def config_record(run: Run) -> ConfigRecord:
         "render": gl_info(run.env) if resolved.obs_kind == "pixels" else {"mujoco_gl": None},
         "dtype": "bf16" if config.agent_config.get("bf16") else "fp32",
         "torch_threads": torch_threads(),
+        "numerics": numerics_record(config.numerics),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
     }
     if run.transfer is not None:

@@ -52,6 +52,7 @@ from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_rec
 from pisac_bench.harness.storage import StorageError, check_free_space, storage_error
 from pisac_bench.harness.store import is_remote, local_path
 from pisac_bench.harness.transfer import load_source_representation
+from pisac_bench.numerics import check_run_numerics, run_kernels
 from pisac_bench.tasks import WRAPPER_SETTINGS
 from pisac_bench.validation import positive_int
 
@@ -299,6 +300,7 @@ def train(
         CheckpointError: the checkpoint is damaged (the record is left as it was).
         ValueError: invalid config (unknown task or agent, bad setting).
     """
+    check_run_numerics(config.numerics, config.agent_config, config.device)
     if is_remote(run_dir) and sink is None:
         return train_remote(config, str(run_dir), progress=progress, env_factory=env_factory)
     mode = progress_mode(progress)
@@ -323,6 +325,18 @@ def _train_owned(
     tune_cpu_allocator()
     if config.torch_threads is not None:
         torch_threads(positive_int(config.torch_threads, "torch_threads"))
+    with run_kernels(config.numerics):
+        return _train_built(config, record, plan, mode, env_factory)
+
+
+def _train_built(
+    config: RunConfig,
+    record: RunRecord,
+    plan: ResumePlan,
+    mode: str,
+    env_factory: EnvFactory | None,
+) -> RunSummary:
+    """:func:`_train_owned` under the run's numerics mode."""
     run = build_run(config, record.dir, env_factory)
     try:
         session = _open(run, record, plan, mode)

@@ -4,7 +4,10 @@ The run is repeated to ``env_steps`` (default: the record's checkpoint interval)
 directory, with the record's seed, options, device and torch threads, and each evaluation it shares
 with the record is compared bit for bit (every episode's return). The report also names what differs
 between the record and this machine: package versions (a mujoco or dm-control release moves seeded
-runs), torch threads, device and CPU. Exit status: 0 identical, 1 different, 2 bad input.
+runs), torch threads, device, CPU and each difference of numerics (CPU flags, kernels, MKL and
+oneDNN versions, the settings of :mod:`pisac_bench.numerics`). A record made with
+``numerics="portable"`` is rerun in that mode (the command line restarts itself with its settings).
+Exit status: 0 identical, 1 different, 2 bad input.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from pisac_bench.harness.interrupt import sigint_stops_at_once
 from pisac_bench.harness.record_types import EvalEntry
 from pisac_bench.harness.records import RunRecord, RunRecordError
 from pisac_bench.harness.run_setup import EnvFactory, package_versions
+from pisac_bench.numerics import numerics_differences
 
 __all__ = ["Verification", "format_verification", "verification_config", "verify_run"]
 
@@ -41,6 +45,10 @@ class Verification:
     device: tuple[Any, Any] = (None, None)
     cpu: tuple[Any, Any] = (None, None)
     """The CPU and torch's vector kernels, e.g. ``Intel Xeon (AVX512)``; None where not recorded."""
+    numerics_mode: str = "fast"
+    """The record's numerics mode (:mod:`pisac_bench.numerics`)."""
+    numerics: list[str] = field(default_factory=list)
+    """Each way the rerun's numerics (CPU flags, kernels, libraries, settings) differ from the record's."""
 
     @property
     def identical(self) -> bool:
@@ -145,6 +153,8 @@ def verify_run(
         torch_threads=(saved.get("torch_threads"), rerun_config.get("torch_threads")),
         device=(saved.get("device"), rerun_config.get("device")),
         cpu=(cpu_label(saved.get("compute", {})), cpu_label(rerun_config.get("compute", {}))),
+        numerics_mode=config.numerics,
+        numerics=numerics_differences(saved.get("numerics", {}), rerun_config.get("numerics", {})),
     )
 
 
@@ -163,6 +173,8 @@ def format_verification(result: Verification) -> str:
             lines.append(f"  {name}: record {recorded}, {now} here")
     else:
         lines.append("  package versions: the record's")
+    lines.append(f"  numerics: {result.numerics_mode}")
+    lines.extend(f"    {line}" for line in result.numerics)
     difference = result.first_difference
     if difference is None:
         lines.append(f"identical: all {result.compared} evaluations equal bit for bit")
@@ -182,9 +194,21 @@ def format_verification(result: Verification) -> str:
                 "runs (docs/reproducing.md); install requirements/cpu-lock.txt to repeat the record"
             )
         recorded_cpu, this_cpu = result.cpu
-        if recorded_cpu is not None and recorded_cpu != this_cpu:
+        if result.numerics_mode == "portable" and not moved:
             lines.append(
-                "  the CPU differs from the record's: torch's kernels for other vector units round "
-                "differently, so a seeded run repeats bit for bit only on the record's kind of CPU"
+                "  the record is in portable numerics, which should repeat on any x86-64 CPU with "
+                "AVX2: a difference with the record's versions is a finding (docs/reproducing.md, "
+                "'Bit for bit on any x86-64 CPU'): please report it with this output"
+            )
+        elif recorded_cpu != this_cpu:
+            lines.append(
+                (
+                    "  the record names no CPU"
+                    if recorded_cpu is None
+                    else "  the CPU differs from the record's"
+                )
+                + ": in fast numerics the libraries' kernels for "
+                "other vector units round differently, so the record repeats bit for bit only on its "
+                "kind of CPU; records made with --numerics portable repeat on any x86-64 CPU with AVX2"
             )
     return "\n".join(lines)

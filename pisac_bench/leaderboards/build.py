@@ -207,6 +207,7 @@ def _entry(
             "device": str(c.get("device", "")),
             "dtype": str(c.get("dtype", "")),
             "versions": run_versions(c.get("versions", {})),
+            "numerics": run_numerics(c),
             **_source_run(c),
         }
         for p, c, _ in reached
@@ -289,6 +290,24 @@ def record_problems(data: dict[str, Any], records_dir: str | Path) -> list[str]:
                     f"evals.json {score}"
                 )
     return problems
+
+
+def run_numerics(config: ConfigRecord) -> dict[str, Any]:
+    """A run's numerics in its entry: mode, CPU, torch's kernels and the CPU's relevant flags.
+
+    Records made before numerics were recorded give what their ``compute`` names (the CPU and
+    kernels, or None) and mode ``fast``, the only mode there was.
+
+    >>> run_numerics({"compute": {"cpu": "AMD EPYC", "cpu_capability": "AVX2"}})
+    {'mode': 'fast', 'cpu': 'AMD EPYC', 'cpu_capability': 'AVX2', 'cpu_flags': None}
+    """
+    numerics, compute = config.get("numerics") or {}, config.get("compute") or {}
+    return {
+        "mode": str(numerics.get("mode", "fast")),
+        "cpu": numerics.get("cpu", compute.get("cpu")),
+        "cpu_capability": numerics.get("torch_cpu_capability", compute.get("cpu_capability")),
+        "cpu_flags": numerics.get("cpu_flags"),
+    }
 
 
 def _source_run(config: ConfigRecord) -> dict[str, Any]:
