@@ -6,11 +6,16 @@ protocol hash.
 - Golden record: ``tests/repro/golden/`` holds the record of a short seeded state-sac run; a fresh run
   of :data:`GOLDEN` must reproduce its evaluations and final-state digest exactly. A mismatch prints
   what differs and the package versions behind each side. Regenerate it (after a deliberate change,
-  and say so in the changelog) with ``python -m tests.repro.test_repro --regenerate``.
+  and say so in the changelog) with ``python -m tests.repro.test_repro --regenerate fast`` (on the
+records' kind of CPU) or ``--regenerate portable`` (anywhere).
 - A committed record: the first 8000 env steps of a 100k state-sac run in ``results/state-sac``
   (``pisac-bench verify``) are reproduced bit for bit; a failure names the versions that differ.
-- Both comparisons with committed records hold on the kind of CPU that made them (torch's AVX512
-  kernels); elsewhere float32 rounds differently and they are expected failures (``xfail``).
+- Records in portable numerics (:mod:`pisac_bench.numerics`): a golden record
+  (``golden/state-sac-cartpole-swingup-portable``) and the committed portable 100k record of
+  ``results/state-sac-portable`` are reproduced on *any* x86-64 CPU with AVX2, with no ``xfail``.
+- The records in fast numerics (the original golden record and ``results/state-sac``, kept as they
+  were) hold on the kind of CPU that made them (an Intel CPU with torch's AVX512 kernels);
+  elsewhere float32 rounds differently and they are expected failures (``xfail``).
 - The protocol hash is the one of protocol 1.0.
 """
 
@@ -18,7 +23,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -30,10 +37,12 @@ from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.train import train
 from pisac_bench.tasks import PROTOCOL_VERSION, protocol_hash
+from tests.repro.portable import train_portable
 
 pytestmark = pytest.mark.repro
 
 GOLDEN_DIR = Path(__file__).parent / "golden" / "state-sac-cartpole-swingup"
+GOLDEN_PORTABLE_DIR = Path(__file__).parent / "golden" / "state-sac-cartpole-swingup-portable"
 #: The golden run: 8000 env steps of state-sac on cartpole-swingup (2000 agent steps, 1000 of them
 #: random collection, 2000 gradient steps at batch 64), 4 evaluations of 3 episodes.
 GOLDEN = RunConfig(
@@ -48,6 +57,8 @@ GOLDEN = RunConfig(
     eval_workers=0,
     torch_threads=1,
 )
+#: The golden run in portable numerics (made in a fresh process: tests/repro/portable.py).
+GOLDEN_PORTABLE = dataclasses.replace(GOLDEN, numerics="portable")
 #: The short pixel runs of the determinism check (about a minute each on 2 CPU cores).
 PIXEL_RUNS = {
     "sac": RunConfig(
@@ -147,6 +158,18 @@ def test_golden_record_is_reproduced(tmp_path):
     assert not differences, "the golden record was not reproduced:\n" + "\n".join(differences)
 
 
+def test_golden_portable_record_is_reproduced_on_any_cpu(tmp_path):
+    """No xfail: a record in portable numerics repeats on every x86-64 CPU with AVX2."""
+    assert (GOLDEN_PORTABLE_DIR / "evals.json").exists(), f"no record in {GOLDEN_PORTABLE_DIR}"
+    train_portable(GOLDEN_PORTABLE, tmp_path / "run")
+    differences = record_differences(GOLDEN_PORTABLE_DIR, tmp_path / "run")
+    recorded = RunRecord(GOLDEN_PORTABLE_DIR).config()["numerics"]
+    assert not differences, (
+        f"the portable golden record (made on {recorded['cpu']}, {recorded['cpu_flags']}) was not "
+        "reproduced:\n" + "\n".join(differences)
+    )
+
+
 def test_a_changed_seed_or_hyperparameter_is_caught(tmp_path):
     """The comparison fails, with a readable diff, when the golden run's settings change."""
     for name, config in {
@@ -185,26 +208,52 @@ def test_a_committed_100k_record_is_reproduced_on_its_first_8000_env_steps():
     )
 
 
+#: The committed 100k state-sac record in portable numerics (the same run as :data:`COMMITTED`).
+COMMITTED_PORTABLE = (
+    Path(__file__).resolve().parents[2] / "results/state-sac-portable/state-sac/cartpole-swingup/seed_3"
+)
+
+
+def test_a_committed_portable_record_is_reproduced_on_any_cpu():
+    """``pisac-bench verify`` as a user runs it (it restarts itself in the record's portable mode)."""
+    assert (COMMITTED_PORTABLE / "summary.json").exists(), f"no record in {COMMITTED_PORTABLE}"
+    done = subprocess.run(
+        [sys.executable, "-m", "pisac_bench", "verify", str(COMMITTED_PORTABLE), "--env-steps", "8000"],
+        env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")},
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert "numerics portable: restarting with" in done.stderr
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "identical: all 9 evaluations equal bit for bit" in done.stdout
+
+
 def test_protocol_hash_is_stable():
     assert PROTOCOL_VERSION == "1.0"
     assert protocol_hash() == "ede7c2a2d8c6c668"
 
 
-def regenerate() -> None:
-    """Rewrite the golden record from a fresh run of :data:`GOLDEN` (config, evals, summary)."""
+def regenerate(which: str) -> None:
+    """Rewrite a golden record from a fresh run (config, evals, summary): ``fast`` (:data:`GOLDEN`,
+    in this process) or ``portable`` (:data:`GOLDEN_PORTABLE`, in a fresh process)."""
     import tempfile
 
+    target = GOLDEN_DIR if which == "fast" else GOLDEN_PORTABLE_DIR
     with tempfile.TemporaryDirectory() as tmp:
-        train(GOLDEN, Path(tmp) / "run", progress=False)
-        GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
+        if which == "fast":
+            train(GOLDEN, Path(tmp) / "run", progress=False)
+        else:
+            train_portable(GOLDEN_PORTABLE, Path(tmp) / "run")
+        target.mkdir(parents=True, exist_ok=True)
         for name in ("config.json", "evals.json", "summary.json"):
-            shutil.copy(Path(tmp) / "run" / name, GOLDEN_DIR / name)
-    summary = json.loads((GOLDEN_DIR / "summary.json").read_text())
-    print(f"golden record written to {GOLDEN_DIR}: {summary['agent_state_sha256']}")
+            shutil.copy(Path(tmp) / "run" / name, target / name)
+    summary = json.loads((target / "summary.json").read_text())
+    print(f"golden record written to {target}: {summary['agent_state_sha256']}")
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--regenerate"]:
-        regenerate()
+    if len(sys.argv) == 3 and sys.argv[1] == "--regenerate" and sys.argv[2] in ("fast", "portable"):
+        regenerate(sys.argv[2])
     else:
-        sys.exit("usage: python -m tests.repro.test_repro --regenerate")
+        sys.exit("usage: python -m tests.repro.test_repro --regenerate fast|portable")
