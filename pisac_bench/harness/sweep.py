@@ -24,6 +24,7 @@ from pisac_bench.harness.ray_preflight import check_root_is_shared
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.resume import plan_resume
 from pisac_bench.harness.store import is_remote, join_root
+from pisac_bench.numerics import settings_for
 
 __all__ = ["SweepResult", "default_run_dir", "plan_sweep", "run_sweep"]
 
@@ -247,6 +248,9 @@ def _run_ray(
                 memory=run_memory_bytes(config),
                 max_retries=max_retries,  # a lost node: the retry resumes from the last commit
                 retry_exceptions=False,
+                # A worker process starts with its node's environment: a mode's settings go with
+                # the task so that they are in force before the worker's torch loads.
+                **_runtime_env(config),
             )(_run_one)
             ref = remote.remote(config, str(run_dir), progress, env_factory)
             which[ref] = (config, str(run_dir))
@@ -262,6 +266,16 @@ def _run_ray(
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _runtime_env(config: RunConfig) -> dict[str, Any]:
+    """The Ray task options that carry ``config``'s numerics settings to its worker (none: {}).
+
+    >>> _runtime_env(RunConfig("state-sac", "cartpole-swingup", numerics="portable"))["runtime_env"]["env_vars"]["MKL_CBWR"]
+    'COMPATIBLE'
+    """
+    settings = settings_for(config.numerics)
+    return {"runtime_env": {"env_vars": settings}} if settings else {}
 
 
 def run_sweep(
