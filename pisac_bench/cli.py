@@ -10,6 +10,7 @@ Subcommands:
     report       milestone scores and learning curves of run records
     verify       re-run a record from scratch and compare its evaluations bit for bit
     doctor       check what a (GPU) run needs: torch's CUDA build and the driver, rendering, a compiler
+    numerics     a numerics mode's settings as shell exports, or the numerics in force here
 
 Exit status: 0 done, 1 a run failed (reason in its summary.json; verify: the rerun differs),
 2 bad input (a damaged record file is named with its line), 3 agent error, 4 the storage refused a
@@ -328,6 +329,17 @@ def _cmd_doctor(args: argparse.Namespace) -> int:
     return 1 if any(c.status == "fail" for c in checks) else 0
 
 
+def _cmd_numerics(args: argparse.Namespace) -> int:
+    from pisac_bench.numerics import numerics_record, run_kernels, shell_assignments
+
+    if args.here:
+        with run_kernels(args.mode):
+            print(json.dumps(numerics_record(args.mode), indent=1))
+    else:
+        print(shell_assignments(args.mode))
+    return 0
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     if args.random_episodes < 0:
         raise ValueError(f"--random-episodes must be 0 (off) or more, got {args.random_episodes}")
@@ -476,6 +488,16 @@ def _add_record_commands(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="the checks as JSON")
     p.add_argument("--no-render", action="store_true", help="skip building a pixel env")
     p.set_defaults(func=_cmd_doctor)
+
+    p = sub.add_parser(
+        "numerics",
+        help="a numerics mode's settings as shell exports (for your own program), or what is in force",
+    )
+    p.add_argument("--mode", choices=("fast", "portable"), default="portable")
+    p.add_argument(
+        "--here", action="store_true", help="print this process's numerics as a run records them"
+    )
+    p.set_defaults(func=_cmd_numerics)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -51,6 +51,18 @@ def test_shell_assignments_can_be_sourced():
     assert out == f"COMPATIBLE|{PORTABLE_SETTINGS['NPY_DISABLE_CPU_FEATURES']}|"
 
 
+def test_the_numerics_command_prints_the_exports_and_what_is_in_force(capsys):
+    assert main(["numerics"]) == 0
+    assert capsys.readouterr().out.strip() == shell_assignments("portable")
+    assert main(["numerics", "--here", "--mode", "fast"]) == 0
+    here = json.loads(capsys.readouterr().out)
+    assert (
+        here["mode"] == "fast"
+        and here["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    )
+    assert set(here["settings"]) >= set(PORTABLE_SETTINGS)
+
+
 def test_conflicts_name_bf16_compiled_kernels_and_cuda():
     assert portable_conflicts({"channels_last": True, "batch_size": 8}, "cpu") == []
     problems = portable_conflicts({"bf16": True, "compile_encoder": True}, "cuda:0")
