@@ -76,6 +76,24 @@ TRAIN_OPTIONS = [
         ["video_env_steps [1500]", "evaluation points"],
     ),
     ("progress mode", ["--progress", "verbose"], 2, ["--progress", "invalid choice"]),
+    (
+        "budget inside the collection",
+        ["--env-steps", "4000"],
+        2,
+        [
+            "4,000 env steps ends inside the initial random collection",
+            "1,000 agent steps x action repeat 8 = 8,000 env steps",
+            "no gradient step",
+            "--env-steps above 8,000",
+        ],
+    ),  # fmt: skip
+    (
+        "budget at the end of the collection",
+        ["--agent", "pisac", "--env-steps", "8000", "--agent-config", "batch_size=2"],
+        2,
+        ["no gradient step and none of its 5,000 pre-training steps"],
+    ),
+    ("portable bf16", ["--numerics", "portable", "--agent-config", "bf16=true"], 2, ["bf16=true"]),
     ("unknown device", ["--device", "tpu9"], 2, ["device 'tpu9' is not a torch device", "cpu, cuda"]),
     ("absent GPU", ["--device", "cuda:7"], 2, ["device 'cuda:7'", "use 'cpu'"]),
     ("unknown option", ["--agent-config", "foo=1"], 2, ["unknown SACConfig options ['foo']"]),
@@ -156,7 +174,10 @@ def test_an_agent_whose_constructor_breaks_is_an_agent_error(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ run directories and checkpoints
-FINISHED = RunConfig(agent=AGENT, task="cartpole-swingup", budget_env_steps=2000, eval_episodes=2)
+FINISHED = RunConfig(
+    agent=AGENT, task="cartpole-swingup", budget_env_steps=2000, initial_collect_agent_steps=200,
+    eval_episodes=2,
+)  # fmt: skip
 
 
 @pytest.fixture
@@ -170,7 +191,8 @@ def finished_run(tmp_path):
 def _extend(run_dir):
     return [
         "train", "--agent", AGENT, "--task", "cartpole-swingup", "--run-dir", str(run_dir),
-        "--env-steps", "4000", "--eval-episodes", "2", "--progress", "off",
+        "--env-steps", "4000", "--initial-collect-agent-steps", "200", "--eval-episodes", "2",
+        "--progress", "off",
     ]  # fmt: skip
 
 

@@ -44,7 +44,7 @@ def test_run_records_say_where_the_work_ran(tmp_path):
 
     config = RunConfig(
         agent="tests.agents.custom_agents:RandomStateAgent", task="cartpole-swingup",
-        budget_env_steps=1000, eval_episodes=1,
+        budget_env_steps=1000, initial_collect_agent_steps=100, eval_episodes=1,
     )  # fmt: skip
     train(config, tmp_path / "run", progress=False)
     record = json.loads((tmp_path / "run" / "config.json").read_text())

@@ -15,7 +15,7 @@ from typing import Any
 from pisac_bench.tasks import DEFAULT_PROTOCOL, PROTOCOLS, WRAPPER_SETTINGS, TaskSpec, task_table
 from pisac_bench.validation import positive_int
 
-__all__ = ["ResolvedRun", "RunConfig", "parse_env_steps", "resolve_run"]
+__all__ = ["ResolvedRun", "RunConfig", "check_budget_trains", "parse_env_steps", "resolve_run"]
 
 #: Replay capacity of the protocol, in slots (about agent steps).
 REPLAY_CAPACITY = 100_000
@@ -231,4 +231,36 @@ def resolve_run(
         eval_workers=workers,
         pretrain_updates=pretrain,
         off_protocol_reasons=tuple(reasons),
+    )
+
+
+def check_budget_trains(run: ResolvedRun) -> None:
+    """Refuse a budget that ends inside the initial random collection.
+
+    Such a run takes no gradient step (and none of the agent's pre-training steps), so it would
+    "finish" untrained.
+
+    Raises:
+        ValueError: naming the budget, the collection in agent and env steps, and what to give.
+
+    Example:
+        >>> run = resolve_run(RunConfig("state-sac", "cartpole-swingup", budget_env_steps=4000), "states", (), 8)
+        >>> check_budget_trains(run)
+        Traceback (most recent call last):
+        ...
+        ValueError: the budget of 4,000 env steps ends inside the initial random collection (1,000 agent steps x action repeat 8 = 8,000 env steps): the run would take no gradient step. Give --env-steps above 8,000 (the protocol's milestones are 100k and 500k), or fewer --initial-collect-agent-steps
+    """
+    budget = run.config.budget_env_steps
+    collect_env_steps = run.initial_collect_agent_steps * run.action_repeat
+    if budget > collect_env_steps:
+        return
+    pretrain = (
+        f" and none of its {run.pretrain_updates:,} pre-training steps" if run.pretrain_updates else ""
+    )
+    raise ValueError(
+        f"the budget of {budget:,} env steps ends inside the initial random collection "
+        f"({run.initial_collect_agent_steps:,} agent steps x action repeat {run.action_repeat} = "
+        f"{collect_env_steps:,} env steps): the run would take no gradient step{pretrain}. Give "
+        f"--env-steps above {collect_env_steps:,} (the protocol's milestones are 100k and 500k), "
+        "or fewer --initial-collect-agent-steps"
     )

@@ -33,7 +33,7 @@ from pisac_bench.harness.checkpoint import (
     save_run,
     state_sha256,
 )
-from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.config import RunConfig, check_budget_trains
 from pisac_bench.harness.interrupt import RunInterrupted, StopRequest, stop_at_episode_end_on_sigint
 from pisac_bench.harness.progress import (
     PROGRESS_MODES,
@@ -279,6 +279,7 @@ def train(
     progress: bool | str | None = None,
     env_factory: EnvFactory | None = None,
     sink: Any = None,
+    collection_only: bool = False,
 ) -> RunSummary:
     """Train and evaluate one run into ``run_dir``; resume it if it has a checkpoint.
 
@@ -288,6 +289,9 @@ def train(
 
     ``progress`` is one of :data:`PROGRESS_MODES`, or True (bar), False (off), None (auto).
     ``env_factory`` builds the envs as ``make_env`` does (the default; tests pass fakes).
+    ``collection_only`` allows a budget that ends inside the initial random collection (no gradient
+    step; :func:`~pisac_bench.harness.config.check_budget_trains` refuses it otherwise): a
+    verification of a record's first evaluations.
 
     Returns the summary. What a run directory asks for (nothing, resume, extend, start over) is
     :func:`~pisac_bench.harness.resume.decide_resume`'s rule. Nothing is written before the config,
@@ -311,7 +315,7 @@ def train(
         plan = plan_resume(record, config)  # again, as the directory's owner
         if plan.action == "finished":
             return record.summary()
-        return _train_owned(config, record, plan, mode, env_factory)
+        return _train_owned(config, record, plan, mode, env_factory, collection_only)
 
 
 def _train_owned(
@@ -320,13 +324,14 @@ def _train_owned(
     plan: ResumePlan,
     mode: str,
     env_factory: EnvFactory | None,
+    collection_only: bool,
 ) -> RunSummary:
     """:func:`train` once the run directory is this process's."""
     tune_cpu_allocator()
     if config.torch_threads is not None:
         torch_threads(positive_int(config.torch_threads, "torch_threads"))
     with run_kernels(config.numerics):
-        return _train_built(config, record, plan, mode, env_factory)
+        return _train_built(config, record, plan, mode, env_factory, collection_only)
 
 
 def _train_built(
@@ -335,10 +340,13 @@ def _train_built(
     plan: ResumePlan,
     mode: str,
     env_factory: EnvFactory | None,
+    collection_only: bool,
 ) -> RunSummary:
     """:func:`_train_owned` under the run's numerics mode."""
     run = build_run(config, record.dir, env_factory)
     try:
+        if not collection_only:
+            check_budget_trains(run.resolved)
         session = _open(run, record, plan, mode)
         with stop_at_episode_end_on_sigint(session.stop, run.name):
             stopped = _train_to_end(session)

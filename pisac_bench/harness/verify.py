@@ -133,7 +133,7 @@ def verify_run(
     saved = record.config()
     with tempfile.TemporaryDirectory(prefix="pisac-bench-verify-") as work, sigint_stops_at_once():
         rerun_dir = Path(work) / "run"
-        train(config, rerun_dir, progress=False, env_factory=env_factory)
+        train(config, rerun_dir, progress=False, env_factory=env_factory, collection_only=True)
         rerun = RunRecord(rerun_dir)
         rerun_config, rerun_evals = rerun.config(), rerun.evals()
     recorded = [e for e in record.evals() if e["env_steps"] <= config.budget_env_steps]

@@ -140,13 +140,13 @@ def test_the_report_names_the_variant_and_its_baselines(tmp_path):
         AGENT,
         "cartpole-swingup",
         protocol="representation",
-        budget_env_steps=2000,
+        budget_env_steps=3000,
         eval_every_env_steps=1000,
         eval_episodes=1,
     )
     train(config, tmp_path / "variant", progress=False, env_factory=make_fake_env)
     main_config = RunConfig(
-        AGENT, "cartpole-swingup", budget_env_steps=2000, eval_every_env_steps=1000, eval_episodes=1
+        AGENT, "cartpole-swingup", budget_env_steps=9000, eval_every_env_steps=1000, eval_episodes=1
     )
     train(main_config, tmp_path / "main", progress=False, env_factory=make_fake_env)
     runs = load_runs([tmp_path])

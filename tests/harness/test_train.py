@@ -88,7 +88,7 @@ def test_pretrain_override_is_counted_and_marked_off_protocol(tmp_path, seen):
 
 def test_milestone_is_marked(tmp_path):
     config = _config(
-        budget_env_steps=100_000, eval_every_env_steps=50_000, initial_collect_agent_steps=25_000
+        budget_env_steps=100_000, eval_every_env_steps=50_000, initial_collect_agent_steps=24_990
     )
     summary = train(config, tmp_path / "run")
     evals = RunRecord(tmp_path / "run").evals()

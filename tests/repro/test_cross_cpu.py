@@ -30,21 +30,12 @@ pytestmark = [
     pytest.mark.skipif(QEMU is None, reason="needs qemu-x86_64 (apt-get install qemu-user)"),
 ]
 
-#: Short enough for an emulated CPU (a few minutes each): a state run with 400 gradient steps and
-#: three evaluations, and a pixel run whose conv encoder takes gradient steps and renders two
-#: evaluation episodes.
-RUNS = {
-    "state-sac": RunConfig(
-        agent="state-sac", task="cartpole-swingup", seed=2, budget_env_steps=1000, device="cpu",
-        agent_config={"batch_size": 16}, initial_collect_agent_steps=50, eval_every_env_steps=500,
-        eval_episodes=1, eval_workers=0, torch_threads=1,
-    ),
-    "sac": RunConfig(
-        agent="sac", task="cartpole-swingup", seed=3, budget_env_steps=200, device="cpu",
-        agent_config={"batch_size": 4}, initial_collect_agent_steps=20, eval_every_env_steps=200,
-        eval_episodes=1, eval_workers=0, torch_threads=1,
-    ),
-}  # fmt: skip
+#: Short enough for an emulated CPU (a few minutes): 400 gradient steps, three evaluations.
+STATE_RUN = RunConfig(
+    agent="state-sac", task="cartpole-swingup", seed=2, budget_env_steps=1000, device="cpu",
+    agent_config={"batch_size": 16}, initial_collect_agent_steps=50, eval_every_env_steps=500,
+    eval_episodes=1, eval_workers=0, torch_threads=1,
+)  # fmt: skip
 
 
 def _outcome(run_dir: Path) -> tuple[list[list[float]], str]:
@@ -52,17 +43,67 @@ def _outcome(run_dir: Path) -> tuple[list[list[float]], str]:
     return [e["returns"] for e in record.evals()], record.summary()["agent_state_sha256"]
 
 
-@pytest.mark.parametrize("name", list(RUNS))
-def test_a_portable_run_is_identical_on_emulated_intel_and_amd_cpus(name, tmp_path):
-    train_portable(RUNS[name], tmp_path / "here")
+def test_a_portable_state_run_is_identical_on_emulated_intel_and_amd_cpus(tmp_path):
+    """The whole run: physics, the harness, the agent's math and the evaluations."""
+    train_portable(STATE_RUN, tmp_path / "here")
     here = _outcome(tmp_path / "here")
     assert RunRecord(tmp_path / "here").summary()["updates"] > 0
     for cpu in EMULATED_CPUS:
-        train_portable(RUNS[name], tmp_path / cpu, emulate=cpu)
+        train_portable(STATE_RUN, tmp_path / cpu, emulate=cpu)
         config = RunRecord(tmp_path / cpu).config()["numerics"]
         assert config["torch_cpu_capability"] == "AVX2"
         assert not {"avx512f", "amx_tile"} & set(config["cpu_flags"]), config["cpu_flags"]
-        assert _outcome(tmp_path / cpu) == here, f"{name} on an emulated {cpu} differs from here"
+        assert _outcome(tmp_path / cpu) == here, f"the run on an emulated {cpu} differs from here"
+
+
+#: The pixel agents' math in portable mode, without the renderer (whose part is the frames test
+#: below; a pixel run under emulation renders too slowly for a test): seeded SAC and PI-SAC on a
+#: seeded replay of random frames, a CEB pre-training step (PI-SAC) and two updates at batch 4,
+#: then an action; the digest of every parameter and optimizer state and of the actions.
+_AGENT_MATH = (
+    "import hashlib, numpy as np, torch\n"
+    "from gymnasium import spaces\n"
+    "from pisac_bench.agents import make_agent\n"
+    "from pisac_bench.harness.checkpoint import state_sha256\n"
+    "from pisac_bench.numerics import check_in_force, run_kernels\n"
+    "from pisac_bench.replay import ReplayBuffer\n"
+    "check_in_force('portable')\n"
+    "torch.set_num_threads(1)\n"
+    "pixels, actions = spaces.Box(0, 255, (9, 84, 84), np.uint8), spaces.Box(-1, 1, (1,), np.float32)\n"
+    "rng = np.random.default_rng(0)\n"
+    "buf = ReplayBuffer((3, 84, 84), np.uint8, 1, 64, frame_stack=3, seed=0)\n"
+    "buf.add_reset(rng.integers(0, 256, (9, 84, 84), dtype=np.uint8))\n"
+    "for _ in range(40):\n"
+    "    buf.add_step(rng.uniform(-1, 1, 1), float(rng.uniform()), False, rng.integers(0, 256, (9, 84, 84), dtype=np.uint8))\n"
+    "out = []\n"
+    "with run_kernels('portable'):\n"
+    "    for name in ('sac', 'pisac'):\n"
+    "        agent = make_agent(name, pixels, actions, seed=1, device='cpu', batch_size=4)\n"
+    "        if name == 'pisac':\n"
+    "            agent.pretrain_update(buf.sample(4, agent.window_agent_steps))\n"
+    "        for _ in range(2):\n"
+    "            agent.update(buf.sample(4, agent.window_agent_steps))\n"
+    "        act = agent.act(rng.integers(0, 256, (9, 84, 84), dtype=np.uint8), explore=False)\n"
+    "        out.append(state_sha256(agent.state_dict()) + hashlib.sha256(np.asarray(act).tobytes()).hexdigest())\n"
+    "print(' '.join(out))\n"
+)
+
+
+def _agent_math_digest(cpu: str | None) -> str:
+    prefix = [str(QEMU), "-cpu", cpu] if cpu else []
+    done = subprocess.run(
+        [*prefix, sys.executable, "-c", _AGENT_MATH],
+        env=portable_environ(), capture_output=True, text=True, timeout=1800,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-4000:]
+    return done.stdout.strip()
+
+
+def test_the_pixel_agents_math_is_identical_on_emulated_intel_and_amd_cpus():
+    here = _agent_math_digest(None)
+    assert len(here.split()) == 2
+    for cpu in EMULATED_CPUS:
+        assert _agent_math_digest(cpu) == here, f"SAC or PI-SAC on an emulated {cpu} differs from here"
 
 
 _FRAMES = (
