@@ -26,7 +26,13 @@ from pisac_bench.harness.records import RunRecord, RunRecordError
 from pisac_bench.harness.run_setup import EnvFactory, package_versions
 from pisac_bench.numerics import numerics_differences
 
-__all__ = ["Verification", "format_verification", "verification_config", "verify_run"]
+__all__ = [
+    "Verification",
+    "evaluation_closeness",
+    "format_verification",
+    "verification_config",
+    "verify_run",
+]
 
 
 @dataclass
@@ -49,6 +55,18 @@ class Verification:
     """The record's numerics mode (:mod:`pisac_bench.numerics`)."""
     numerics: list[str] = field(default_factory=list)
     """Each way the rerun's numerics (CPU flags, kernels, libraries, settings) differ from the record's."""
+    closeness: list[dict[str, Any]] = field(default_factory=list)
+    """Per compared evaluation (:func:`evaluation_closeness`): the largest relative difference of
+    an episode's return and whether the rerun's returns lie within the record's episode spread."""
+
+    @property
+    def numerically_close(self) -> bool:
+        """Whether every compared evaluation is close.
+
+        Close: within the record's episode spread, or within :data:`CLOSE_REL_DIFF` of it episode
+        by episode.
+        """
+        return bool(self.closeness) and all(_close(c) for c in self.closeness)
 
     @property
     def identical(self) -> bool:
@@ -119,6 +137,46 @@ def _first_difference(
     return compared, None
 
 
+#: An evaluation whose every episode return is within this relative difference of the record's is
+#: close even outside the record's episode spread (early evaluations of a near-deterministic policy
+#: have almost no spread).
+CLOSE_REL_DIFF = 1e-4
+
+
+def _close(closeness: dict[str, Any]) -> bool:
+    return bool(closeness["within_spread"] or closeness["max_rel_diff"] <= CLOSE_REL_DIFF)
+
+
+def evaluation_closeness(recorded: list[EvalEntry], rerun: list[EvalEntry]) -> list[dict[str, Any]]:
+    """How close the rerun's evaluations are to the record's, where they are not bitwise equal.
+
+    Per evaluation both have: ``env_steps``; ``max_rel_diff``, the largest
+    ``|rerun - record| / max(|record|, 1)`` over its episodes (the same episode seeds); and
+    ``within_spread``, whether every rerun episode's return lies within the record's
+    ``[min, max]`` over that evaluation's episodes.
+
+    >>> rec = [{"env_steps": 0, "returns": [10.0, 20.0], "mean_return": 15.0}]
+    >>> evaluation_closeness(rec, [{"env_steps": 0, "returns": [10.5, 19.0], "mean_return": 14.75}])
+    [{'env_steps': 0, 'max_rel_diff': 0.05, 'within_spread': True}]
+    """
+    by_steps = {e["env_steps"]: e for e in rerun}
+    out = []
+    for entry in recorded:
+        again = by_steps.get(entry["env_steps"])
+        if again is None:
+            continue
+        pairs = list(zip(entry["returns"], again["returns"], strict=False))
+        low, high = min(entry["returns"]), max(entry["returns"])
+        out.append(
+            {
+                "env_steps": entry["env_steps"],
+                "max_rel_diff": max(abs(b - a) / max(abs(a), 1.0) for a, b in pairs),
+                "within_spread": all(low <= b <= high for _, b in pairs),
+            }
+        )
+    return out
+
+
 def verify_run(
     run_dir: str | Path,
     env_steps: int | None = None,
@@ -154,8 +212,32 @@ def verify_run(
         device=(saved.get("device"), rerun_config.get("device")),
         cpu=(cpu_label(saved.get("compute", {})), cpu_label(rerun_config.get("compute", {}))),
         numerics_mode=config.numerics,
+        closeness=evaluation_closeness(recorded, rerun_evals) if difference else [],
         numerics=numerics_differences(saved.get("numerics", {}), rerun_config.get("numerics", {})),
     )
+
+
+def _closeness_lines(result: Verification) -> list[str]:
+    """The second verdict, for a rerun that is not bitwise identical: how close it is."""
+    if not result.closeness:
+        return []
+    worst = max(result.closeness, key=lambda c: c["max_rel_diff"])
+    inside = sum(bool(c["within_spread"]) for c in result.closeness)
+    far = [c["env_steps"] for c in result.closeness if not _close(c)]
+    verdict = "numerically close" if result.numerically_close else "not numerically close"
+    lines = [
+        f"{verdict}: the largest relative difference of an episode's return is "
+        f"{worst['max_rel_diff']:.3g} (at {worst['env_steps']:,} env steps); the rerun's returns lie "
+        f"within the record's episode spread at {inside} of {len(result.closeness)} evaluations, "
+        f"within {CLOSE_REL_DIFF:g} of its returns at the others"
+        + (f" but {len(far)} (at {', '.join(f'{s:,}' for s in far[:8])} env steps)" if far else "")
+    ]
+    lines.extend(
+        f"  {c['env_steps']:>9,} env steps: largest relative difference {c['max_rel_diff']:.3g}"
+        + ("" if c["within_spread"] else ", outside the record's spread")
+        for c in result.closeness
+    )
+    return lines
 
 
 def format_verification(result: Verification) -> str:
@@ -187,6 +269,7 @@ def format_verification(result: Verification) -> str:
             f"{difference['recorded_mean']!r} and {difference['rerun_mean']!r}); "
             f"{result.compared - 1} evaluations before it are identical"
         )
+        lines.extend(_closeness_lines(result))
         moved = [n for n in ("mujoco", "dm-control") if n in result.versions]
         if moved:
             lines.append(

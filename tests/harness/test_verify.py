@@ -99,3 +99,34 @@ def test_on_the_fake_env_and_bad_input(tmp_path, capsys):
     assert "reached 3000 env steps; verify at most that many" in capsys.readouterr().err
     assert main(["verify", str(tmp_path / "nothing")]) == 2
     assert "holds no run record" in capsys.readouterr().err
+
+
+def test_a_rerun_that_differs_gets_the_closeness_verdict_beside_the_bitwise_one():
+    """Hand-computed: episode relative differences, the record's spread, and the verdict."""
+    from pisac_bench.harness.verify import Verification, evaluation_closeness, format_verification
+
+    recorded = [
+        {"env_steps": 0, "returns": [2.0, 2.0], "mean_return": 2.0},
+        {"env_steps": 1000, "returns": [100.0, 300.0], "mean_return": 200.0},
+    ]
+    close = [
+        {"env_steps": 0, "returns": [2.0001, 2.0], "mean_return": 2.00005},
+        {"env_steps": 1000, "returns": [150.0, 290.0], "mean_return": 220.0},
+    ]
+    closeness = evaluation_closeness(recorded, close)
+    assert closeness == [
+        {"env_steps": 0, "max_rel_diff": pytest.approx(5e-5), "within_spread": False},
+        {"env_steps": 1000, "max_rel_diff": pytest.approx(0.5), "within_spread": True},
+    ]
+    difference = {"env_steps": 0, "episode": 0, "recorded": 2.0, "rerun": 2.0001,
+                  "recorded_mean": 2.0, "rerun_mean": 2.00005}  # fmt: skip
+    result = Verification("run", 1000, 1, difference, closeness=closeness)
+    assert result.numerically_close
+    text = format_verification(result)
+    assert "different: first at 0 env steps" in text
+    assert "numerically close: the largest relative difference of an episode's return is 0.5" in text
+    assert "within the record's episode spread at 1 of 2 evaluations" in text
+    far = [{"env_steps": 1000, "returns": [400.0, 290.0], "mean_return": 345.0}]
+    result.closeness = evaluation_closeness(recorded, far)
+    assert not result.numerically_close
+    assert "not numerically close" in format_verification(result)
