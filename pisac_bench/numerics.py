@@ -27,7 +27,18 @@ in process                     off              ``torch.backends.mkldnn`` and ``
                                                 convolutions go through ATen's im2col and
                                                 MKL's GEMM instead of oneDNN's JIT kernels,
                                                 whose blocking follows the CPU's caches
+in process                     fused Adam       the reference agents' optimizers
+                                                (:func:`pisac_bench.agents.optim.adam`)
 =============================  ===============  ===========================================
+
+One kernel is not pinned by any setting: ``torch.sqrt`` of a float tensor goes through MKL's
+vector math (``vsSqrt``, high-accuracy mode), which is not correctly rounded and ignores
+``MKL_CBWR``: on 50,000 uniform floats it differs from the correctly rounded square root at 9,874
+elements on an AMD EPYC Zen 4 and at 10,292 on emulated Intel Haswell and AMD EPYC-Milan CPUs.
+torch's default Adam takes its denominators' square roots that way; its fused CPU kernel takes
+them from ATen's own vector code, which is exact, so portable mode builds fused Adams. An agent
+of one's own that calls ``torch.sqrt`` (or ``Tensor.sqrt``) is not portable;
+``x * torch.rsqrt(x)`` is.
 
 The environment settings must be in force before torch (and MKL, numpy, Mesa) load: the
 command line sets them and restarts itself once (:func:`restart_with_settings`), saying so on
@@ -60,6 +71,7 @@ __all__ = [
     "numerics_differences",
     "numerics_record",
     "portable_conflicts",
+    "portable_kernels_active",
     "restart_with_settings",
     "run_kernels",
     "settings_for",
@@ -238,19 +250,38 @@ def run_kernels(mode: str) -> Iterator[None]:
     ``portable`` turns torch's oneDNN and NNPACK paths off, so convolutions go through ATen's
     im2col and MKL's GEMM (pinned by ``MKL_CBWR``). ``fast`` changes nothing.
     """
+    global _PORTABLE_KERNELS
     if _check_mode(mode) == "fast":
         yield
         return
     import torch
 
-    saved = (torch.backends.mkldnn.enabled, torch._C._get_nnpack_enabled())
+    saved = (torch.backends.mkldnn.enabled, torch._C._get_nnpack_enabled(), _PORTABLE_KERNELS)
     torch.backends.mkldnn.enabled = False
     torch._C._set_nnpack_enabled(False)
+    _PORTABLE_KERNELS = True
     try:
         yield
     finally:
         torch.backends.mkldnn.enabled = saved[0]
         torch._C._set_nnpack_enabled(saved[1])
+        _PORTABLE_KERNELS = saved[2]
+
+
+#: Whether :func:`run_kernels` ``("portable")`` is in force (agents built in it use fused Adam).
+_PORTABLE_KERNELS = False
+
+
+def portable_kernels_active() -> bool:
+    """Whether this is inside :func:`run_kernels` ``("portable")``.
+
+    An agent built now should use :func:`pisac_bench.agents.optim.adam` (or ``fused=True``) and
+    avoid ``torch.sqrt``.
+
+    >>> portable_kernels_active()
+    False
+    """
+    return _PORTABLE_KERNELS
 
 
 def cpu_flags(cpuinfo: str | None = None) -> list[str]:

@@ -44,6 +44,7 @@ from pisac_bench.agents.losses import (
     ema_update_,
     generative_prediction_loss,
 )
+from pisac_bench.agents.optim import adam
 from pisac_bench.agents.options import in_range
 from pisac_bench.agents.sac import SHIFT_PAD, AugmentedWindow, PixelSAC, SACConfig
 from pisac_bench.replay import Batch
@@ -153,7 +154,7 @@ class PISAC(PixelSAC):
             params += [*objective.forward_head.parameters(), *objective.backward_head.parameters()]
         if self.decoder is not None:
             params += list(self.decoder.parameters())
-        self.ceb_opt = torch.optim.Adam(params, lr=cfg.ceb_lr)
+        self.ceb_opt = adam(params, lr=cfg.ceb_lr)
 
     def _ceb_head_pair(
         self, forward_cond: int, backward_cond: int, running_stats: bool = False

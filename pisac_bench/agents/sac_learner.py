@@ -22,6 +22,7 @@ from pisac_bench.agents.losses import (
     temperature_loss,
 )
 from pisac_bench.agents.networks import Actor, TwinCritic
+from pisac_bench.agents.optim import adam
 from pisac_bench.agents.options import in_range
 
 __all__ = ["SACConfig", "SACLearner"]
@@ -93,9 +94,9 @@ class SACLearner(nn.Module):
         self.target_entropy = (
             -action_dim / 2.0 if cfg.target_entropy is None else float(cfg.target_entropy)
         )
-        self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *encoder_params], lr=cfg.lr)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+        self.critic_opt = adam([*self.critic.parameters(), *encoder_params], lr=cfg.lr)
+        self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
+        self.alpha_opt = adam([self.log_alpha], lr=cfg.lr)
 
     def train_with_critic(self, params: Iterable[nn.Parameter]) -> None:
         """Let the critic optimizer also train ``params`` (modules that feed the critic)."""
