@@ -82,14 +82,14 @@ TRAIN_OPTIONS = [
         2,
         [
             "4,000 env steps ends inside the initial random collection",
-            "1,000 agent steps x action repeat 8 = 8,000 env steps",
+            "1,000 agent steps x action repeat 4 = 4,000 env steps",
             "no gradient step",
-            "--env-steps above 8,000",
+            "--env-steps above 4,000",
         ],
     ),  # fmt: skip
     (
         "budget at the end of the collection",
-        ["--agent", "pisac", "--env-steps", "8000", "--agent-config", "batch_size=2"],
+        ["--agent", "pisac", "--env-steps", "4000", "--agent-config", "batch_size=2"],
         2,
         ["no gradient step and none of its 5,000 pre-training steps"],
     ),
