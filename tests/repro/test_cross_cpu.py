@@ -105,17 +105,20 @@ def test_the_pixel_agents_math_is_identical_on_emulated_intel_and_amd_cpus():
         assert _agent_math_digest(cpu) == here, f"SAC or PI-SAC on an emulated {cpu} differs from here"
 
 
+#: Frames of every PlaNet task and finger-spin: the reset and five seeded random steps each.
 _FRAMES = (
     "import hashlib, numpy as np\n"
     "from pisac_bench.wrappers.factory import make_env\n"
     "digest = hashlib.sha256()\n"
-    "for task in ('cartpole-swingup', 'cheetah-run', 'ball_in_cup-catch'):\n"
+    "for task in ('cartpole-swingup', 'cheetah-run', 'walker-walk', 'ball_in_cup-catch',\n"
+    "             'reacher-easy', 'finger-spin'):\n"
     "    env = make_env(task, obs='pixels')\n"
     "    obs, _ = env.reset(seed=1)\n"
+    "    digest.update(np.asarray(obs).tobytes())\n"
     "    rng = np.random.default_rng(0)\n"
-    "    for _ in range(3):\n"
-    "        digest.update(np.asarray(obs).tobytes())\n"
+    "    for _ in range(5):\n"
     "        obs, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))\n"
+    "        digest.update(np.asarray(obs).tobytes())\n"
     "    env.close()\n"
     "print(digest.hexdigest())\n"
 )
