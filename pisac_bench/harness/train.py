@@ -331,31 +331,19 @@ def _train_owned(
     if config.torch_threads is not None:
         torch_threads(positive_int(config.torch_threads, "torch_threads"))
     with run_kernels(config.numerics):
-        return _train_built(config, record, plan, mode, env_factory, collection_only)
-
-
-def _train_built(
-    config: RunConfig,
-    record: RunRecord,
-    plan: ResumePlan,
-    mode: str,
-    env_factory: EnvFactory | None,
-    collection_only: bool,
-) -> RunSummary:
-    """:func:`_train_owned` under the run's numerics mode."""
-    run = build_run(config, record.dir, env_factory)
-    try:
-        if not collection_only:
-            check_budget_trains(run.resolved)
-        session = _open(run, record, plan, mode)
-        with stop_at_episode_end_on_sigint(session.stop, run.name):
-            stopped = _train_to_end(session)
-        record.write_evals(run.evals)
-        record.write_metrics(session.metrics.lines)
-        summary = session.summary("running" if stopped else "finished", stopped)
-        if stopped is None:
-            summary["agent_state_sha256"] = state_sha256(run.built.agent.state_dict())
-        record.write_summary(summary)
-        return summary
-    finally:
-        run.close()
+        run = build_run(config, record.dir, env_factory)
+        try:
+            if not collection_only:
+                check_budget_trains(run.resolved)
+            session = _open(run, record, plan, mode)
+            with stop_at_episode_end_on_sigint(session.stop, run.name):
+                stopped = _train_to_end(session)
+            record.write_evals(run.evals)
+            record.write_metrics(session.metrics.lines)
+            summary = session.summary("running" if stopped else "finished", stopped)
+            if stopped is None:
+                summary["agent_state_sha256"] = state_sha256(run.built.agent.state_dict())
+            record.write_summary(summary)
+            return summary
+        finally:
+            run.close()
