@@ -24,7 +24,7 @@ from pisac_bench.harness.report import (
 ROOT = Path(__file__).resolve().parents[2]
 AGENT = "tests.agents.custom_agents:RandomStateAgent"
 FAST = [
-    "--env-steps", "100k", "--initial-collect-agent-steps", "25000", "--eval-every-env-steps", "50000",
+    "--env-steps", "100k", "--initial-collect-agent-steps", "24990", "--eval-every-env-steps", "50000",
     "--eval-episodes", "2", "--progress", "off",
 ]  # fmt: skip
 
@@ -166,6 +166,8 @@ def test_train_exit_codes(tmp_path):
         "1",
         "--env-steps",
         "2000",
+        "--initial-collect-agent-steps",
+        "100",
     )
     assert failed.returncode == 1 and "non-finite action" in failed.stderr
     bad = run("--agent", "state-sac", "--task", "cheetah-runn")
