@@ -257,7 +257,7 @@ def run_kernels(mode: str) -> Iterator[None]:
     import torch
 
     saved = (torch.backends.mkldnn.enabled, torch._C._get_nnpack_enabled(), _PORTABLE_KERNELS)
-    torch.backends.mkldnn.enabled = False
+    torch.backends.mkldnn.enabled = False  # type: ignore[assignment]
     torch._C._set_nnpack_enabled(False)
     _PORTABLE_KERNELS = True
     try:
@@ -326,7 +326,7 @@ def numerics_record(mode: str) -> dict[str, Any]:
     from pisac_bench.doctor import cpu_name
 
     try:
-        from numpy._core import _multiarray_umath as umath
+        from numpy._core import _multiarray_umath as umath  # type: ignore[attr-defined]
     except ImportError:  # numpy 1.x
         from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
     features = getattr(umath, "__cpu_features__", {})

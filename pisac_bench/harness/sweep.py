@@ -240,7 +240,7 @@ def _run_ray(
         cluster_gpus = float(ray.cluster_resources().get("GPU", 0.0))
         pending = []
         which = {}
-        for config, run_dir in plan:
+        for config, run_path in plan:
             resources = ray_resources(config, cluster_gpus)
             remote = ray.remote(
                 num_cpus=resources["num_cpus"],
@@ -252,8 +252,8 @@ def _run_ray(
                 # the task so that they are in force before the worker's torch loads.
                 **_runtime_env(config),
             )(_run_one)
-            ref = remote.remote(config, str(run_dir), progress, env_factory)
-            which[ref] = (config, str(run_dir))
+            ref = remote.remote(config, str(run_path), progress, env_factory)
+            which[ref] = (config, str(run_path))
             pending.append(ref)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)

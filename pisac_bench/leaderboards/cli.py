@@ -57,7 +57,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     else:
         base = empty_leaderboard(args.description or "", args.protocol or DEFAULT_PROTOCOL)
     with contextlib.ExitStack() as stack:  # a store's records: their files, pulled byte for byte
-        runs = [stack.enter_context(local_view(path)) for path in args.runs]
+        runs: list[str | Path] = [stack.enter_context(local_view(path)) for path in args.runs]
         entries, refused = measured_entries(
             runs,
             skip_refused=args.skip_refused,
