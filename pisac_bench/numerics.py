@@ -57,6 +57,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import shlex
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
@@ -135,9 +136,16 @@ def shell_assignments(mode: str) -> str:
     >>> shell_assignments("portable").splitlines()[0]
     'export MKL_CBWR=COMPATIBLE'
     """
-    return "\n".join(
-        f"export {k}='{v}'" if " " in v else f"export {k}={v}" for k, v in settings_for(mode).items()
-    )
+    return "\n".join(f"export {_assignment(k, v)}" for k, v in settings_for(mode).items())
+
+
+def _assignment(name: str, value: str) -> str:
+    """``NAME=value`` as a shell reads it (quoted where it has to be).
+
+    >>> _assignment("NPY_DISABLE_CPU_FEATURES", "X86_V4 AVX512_ICL")
+    "NPY_DISABLE_CPU_FEATURES='X86_V4 AVX512_ICL'"
+    """
+    return f"{name}={shlex.quote(value)}"
 
 
 def portable_conflicts(agent_config: Mapping[str, Any], device: str | None) -> list[str]:
@@ -181,7 +189,7 @@ def restart_with_settings(mode: str, argv: Sequence[str]) -> None:
         )
     print(
         f"pisac-bench: numerics {mode}: restarting with "
-        + " ".join(f"{k}={v!r}" if " " in v else f"{k}={v}" for k, v in missing.items()),
+        + " ".join(_assignment(k, v) for k, v in missing.items()),
         file=sys.stderr,
         flush=True,
     )

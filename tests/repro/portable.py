@@ -39,14 +39,19 @@ def portable_environ() -> dict[str, str]:
     return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **settings_for("portable")}
 
 
+def python_command(emulate: str | None = None) -> list[str]:
+    """This Python, under ``qemu-x86_64 -cpu EMULATE`` when ``emulate`` names a CPU model."""
+    prefix = [QEMU or "qemu-x86_64", "-cpu", emulate] if emulate else []
+    return [*prefix, sys.executable]
+
+
 def train_portable(
     config: RunConfig, run_dir: Path, *, emulate: str | None = None, timeout_s: float = 3600
 ) -> None:
     """Train ``config`` (its ``numerics`` made ``portable``) into ``run_dir`` in a fresh process."""
     config = dataclasses.replace(config, numerics="portable")
-    prefix = [QEMU or "qemu-x86_64", "-cpu", emulate] if emulate else []
     done = subprocess.run(
-        [*prefix, sys.executable, "-c", _TRAIN, json.dumps(dataclasses.asdict(config)), str(run_dir)],
+        [*python_command(emulate), "-c", _TRAIN, json.dumps(dataclasses.asdict(config)), str(run_dir)],
         env=portable_environ(),
         capture_output=True,
         text=True,

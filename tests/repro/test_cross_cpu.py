@@ -15,14 +15,19 @@ from __future__ import annotations
 
 import hashlib
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
-from tests.repro.portable import EMULATED_CPUS, QEMU, portable_environ, train_portable
+from tests.repro.portable import (
+    EMULATED_CPUS,
+    QEMU,
+    portable_environ,
+    python_command,
+    train_portable,
+)
 
 pytestmark = [
     pytest.mark.repro,
@@ -89,9 +94,8 @@ _AGENT_MATH = (
 
 
 def _agent_math_digest(cpu: str | None) -> str:
-    prefix = [str(QEMU), "-cpu", cpu] if cpu else []
     done = subprocess.run(
-        [*prefix, sys.executable, "-c", _AGENT_MATH],
+        [*python_command(cpu), "-c", _AGENT_MATH],
         env=portable_environ(), capture_output=True, text=True, timeout=1800,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-4000:]
@@ -133,7 +137,7 @@ def _frames_digest(cpu: str, pinned: bool) -> str:
             if k not in ("GALLIUM_OVERRIDE_CPU_CAPS", "LP_NATIVE_VECTOR_WIDTH")
         }
     done = subprocess.run(
-        [str(QEMU), "-cpu", cpu, sys.executable, "-c", _FRAMES],
+        [*python_command(cpu), "-c", _FRAMES],
         env=env, capture_output=True, text=True, timeout=1800, check=True,
     )  # fmt: skip
     return done.stdout.strip()
