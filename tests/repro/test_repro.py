@@ -208,17 +208,45 @@ def test_a_committed_100k_record_is_reproduced_on_its_first_8000_env_steps():
     )
 
 
-#: The committed 100k state-sac record in portable numerics (the same run as :data:`COMMITTED`).
-COMMITTED_PORTABLE = (
-    Path(__file__).resolve().parents[2] / "results/state-sac-portable/state-sac/cartpole-swingup/seed_3"
-)
+#: The committed records in portable numerics, and how far ``tox -e repro`` reruns each: past the
+#: task's random collection into training (state SAC, one seed per task), and, for the pixel SAC
+#: record, its collection's evaluations (rendering and the untrained encoder, 5 of its 7; its
+#: training updates cost about 5 s each in portable mode: ``pisac-bench verify RUN --env-steps
+#: 6000`` checks all of it).
+PORTABLE_RESULTS = Path(__file__).resolve().parents[2] / "results"
+PORTABLE_PREFIX_ENV_STEPS = {
+    "state-sac-portable/state-sac/cartpole-swingup/seed_3": 8000,
+    "state-sac-portable/state-sac/reacher-easy/seed_3": 8000,
+    "state-sac-portable/state-sac/ball_in_cup-catch/seed_3": 8000,
+    "state-sac-portable/state-sac/cheetah-run/seed_0": 45000,
+    "state-sac-portable/state-sac/walker-walk/seed_0": 22500,
+    "state-sac-portable/state-sac/finger-spin/seed_0": 11000,
+    "pixels-cpu-portable/sac/cartpole-swingup/seed_0": 4000,
+}
 
 
-def test_a_committed_portable_record_is_reproduced_on_any_cpu():
+def _reached_env_steps(run: str) -> int:
+    summary = PORTABLE_RESULTS / run / "summary.json"
+    return int(json.loads(summary.read_text()).get("env_steps") or 0) if summary.exists() else 0
+
+
+COMMITTED_PORTABLE = [
+    run for run, steps in PORTABLE_PREFIX_ENV_STEPS.items() if _reached_env_steps(run) >= steps
+]
+
+
+@pytest.mark.parametrize("run", COMMITTED_PORTABLE)
+def test_a_committed_portable_record_is_reproduced_on_any_cpu(run):
     """``pisac-bench verify`` as a user runs it (it restarts itself in the record's portable mode)."""
-    assert (COMMITTED_PORTABLE / "summary.json").exists(), f"no record in {COMMITTED_PORTABLE}"
+    record = PORTABLE_RESULTS / run
+    env_steps = PORTABLE_PREFIX_ENV_STEPS[run]
+    evaluations = (
+        1
+        + env_steps
+        // json.loads((record / "config.json").read_text())["resolved"]["eval_every_env_steps"]
+    )
     done = subprocess.run(
-        [sys.executable, "-m", "pisac_bench", "verify", str(COMMITTED_PORTABLE), "--env-steps", "8000"],
+        [sys.executable, "-m", "pisac_bench", "verify", str(record), "--env-steps", str(env_steps)],
         env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")},
         capture_output=True,
         text=True,
@@ -226,7 +254,7 @@ def test_a_committed_portable_record_is_reproduced_on_any_cpu():
     )
     assert "numerics portable: restarting with" in done.stderr
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "identical: all 9 evaluations equal bit for bit" in done.stdout
+    assert f"identical: all {evaluations} evaluations equal bit for bit" in done.stdout
 
 
 def test_protocol_hash_is_stable():
