@@ -9,6 +9,7 @@ Subcommands:
     sweep        agents x tasks x seeds, locally (a process pool) or on a Ray cluster
     report       milestone scores and learning curves of run records
     verify       re-run a record from scratch and compare its evaluations bit for bit
+    import       per-seed evaluation curves made elsewhere (a long CSV) as run records, marked imported
     doctor       check what a (GPU) run needs: torch's CUDA build and the driver, rendering, a compiler
     numerics     a numerics mode's settings as shell exports, or the numerics in force here
 
@@ -106,9 +107,13 @@ def _cmd_agents(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_agent(args: argparse.Namespace) -> int:
+    from pisac_bench.agents.device import torch_threads
     from pisac_bench.harness.check_agent import check_agent
     from pisac_bench.harness.run_options import key_values
+    from pisac_bench.validation import positive_int
 
+    if args.torch_threads is not None:
+        torch_threads(positive_int(args.torch_threads, "--torch-threads"))
     report = check_agent(
         args.agent,
         args.task,
@@ -124,6 +129,11 @@ def _cmd_check_agent(args: argparse.Namespace) -> int:
     )
     for key, value in sorted(report.last_metrics.items()):
         print(f"  {key} = {value:.6g}")
+    print(
+        "run context: bound (bind_run_context)"
+        if report.binds_run_context
+        else "run context: not taken (no bind_run_context; see docs/agents.md)"
+    )
     if report.device_findings:
         print(
             "on a GPU, these calls in update would wait for the device or make tensors on the "
@@ -386,6 +396,12 @@ def _add_environment_commands(sub: Any) -> None:
     )
     p.add_argument("--random-agent-steps", type=int, default=20)
     p.add_argument("--agent-steps", type=int, default=5, help="agent steps with act + update")
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=None,
+        help="torch intra-op threads of the check, as train takes them (default: torch's, one per core)",
+    )
     p.set_defaults(func=_cmd_check_agent)
 
 
@@ -436,8 +452,47 @@ def _add_run_commands(sub: Any) -> None:
     p.set_defaults(func=_cmd_sweep)
 
 
+def _cmd_import(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.curves import import_curves
+
+    provenance = {
+        "source": args.source,
+        "code": args.code,
+        "hardware": args.hardware,
+        "protocol_statement": args.protocol_statement,
+    }
+    written = import_curves(args.csv, args.root, provenance)
+    print(f"{len(written)} run records imported under {args.root} (marked imported):")
+    for path in written:
+        print(f"  {path}")
+    return 0
+
+
+def _add_import_command(sub: Any) -> None:
+    p = sub.add_parser(
+        "import",
+        help="per-seed evaluation curves made elsewhere (long CSV) as run records marked imported",
+        description="Columns: agent,task,seed,env_steps,episode,return (episode: 0, 1, ... or "
+        "'mean' for a row that is an evaluation's mean). Nothing is written unless the whole file "
+        "and every target directory are good.",
+    )
+    p.add_argument("csv", help="the curves file (pisac-bench leaderboard export --curves writes one)")
+    p.add_argument("--root", required=True, help="records go to ROOT/AGENT/TASK/seed_N")
+    p.add_argument("--source", default=None, help="where the curves come from (a paper, a results file)")
+    p.add_argument("--code", default=None, help="the code that made them (a URL with its commit)")
+    p.add_argument("--hardware", default=None, help="what they ran on (e.g. 'one NVIDIA V100')")
+    p.add_argument(
+        "--protocol-statement",
+        default=None,
+        help="how the runs followed the protocol (action repeat, evaluation episodes, "
+        "deterministic policy) and what differs; required",
+    )
+    p.set_defaults(func=_cmd_import)
+
+
 def _add_record_commands(sub: Any) -> None:
-    """The subcommands report, verify, track and doctor."""
+    """The subcommands report, verify, import, track and doctor."""
+    _add_import_command(sub)
     p = sub.add_parser("report", help="milestone table and learning curves of run records")
     p.add_argument("runs", nargs="+", help="run directories, or directories containing them")
     p.add_argument(

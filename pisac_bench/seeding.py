@@ -30,14 +30,21 @@ def _derive(*entropy: int) -> int:
     return int(np.random.SeedSequence([int(v) for v in entropy]).generate_state(1)[0])
 
 
-def train_env_seed(seed: int) -> int:
-    """Seed of the training environment's first reset.
+def train_env_seed(seed: int, env_index: int = 0) -> int:
+    """Seed of the first reset of training environment ``env_index``.
+
+    0 is the harness's one env; 1, 2, ... the further envs of a vectorised own loop
+    (:mod:`pisac_bench.own_loop`).
 
     Example:
         >>> train_env_seed(0) == train_env_seed(0) != train_env_seed(1)
         True
+        >>> len({train_env_seed(0, k) for k in range(4)})
+        4
     """
-    return _derive(seed, _TRAIN_ENV)
+    if env_index == 0:
+        return _derive(seed, _TRAIN_ENV)
+    return _derive(seed, _TRAIN_ENV, env_index)
 
 
 def eval_episode_seed(seed: int, eval_index: int, episode: int) -> int:

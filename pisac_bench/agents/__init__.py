@@ -1,6 +1,7 @@
 """Agents: the contract, the registry, and the reference agents (PI-SAC, SAC from pixels and states)."""
 
 from pisac_bench.agents.checks import AgentError, checked_act, checked_update, metrics_to_floats
+from pisac_bench.agents.context import PHASES, RunContext, RunProtocol
 from pisac_bench.agents.contract import Agent, Metrics
 from pisac_bench.agents.device import resolve_device
 from pisac_bench.agents.pisac import PISAC, PISACConfig
@@ -9,6 +10,7 @@ from pisac_bench.agents.representation import RepresentationPISAC, Representatio
 from pisac_bench.agents.sac import PixelSAC, SACConfig, StateSAC
 
 __all__ = [
+    "PHASES",
     "PISAC",
     "Agent",
     "AgentError",
@@ -17,6 +19,8 @@ __all__ = [
     "PixelSAC",
     "RepresentationPISAC",
     "RepresentationPISACConfig",
+    "RunContext",
+    "RunProtocol",
     "SACConfig",
     "StateSAC",
     "agent_names",

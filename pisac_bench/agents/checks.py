@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from pisac_bench.agents.context import RunContext
 from pisac_bench.agents.contract import Agent
 from pisac_bench.errors import AgentError
 from pisac_bench.replay import Batch
@@ -17,6 +18,7 @@ from pisac_bench.replay import Batch
 __all__ = [
     "AgentError",
     "checked_act",
+    "checked_bind",
     "checked_metrics",
     "checked_update",
     "metrics_to_floats",
@@ -81,6 +83,26 @@ def checked_act(agent: Agent, obs: np.ndarray, *, explore: bool, action_space: s
     return array
 
 
+def checked_bind(agent: Any, context: RunContext) -> bool:
+    """Hand ``context`` to ``agent.bind_run_context``, if the agent has one; whether it had.
+
+    Raises:
+        AgentError: ``bind_run_context`` raised, or is not callable.
+    """
+    bind = getattr(agent, "bind_run_context", None)
+    if bind is None:
+        return False
+    if not callable(bind):
+        raise AgentError(f"{_name(agent)}.bind_run_context is {bind!r}, not a method")
+    try:
+        bind(context)
+    except Exception as error:
+        raise AgentError(
+            f"{_name(agent)}.bind_run_context raised {type(error).__name__}: {error}"
+        ) from error
+    return True
+
+
 def metrics_to_floats(metrics: Mapping[str, Any]) -> dict[str, float]:
     """Read metrics (floats or 0-dim tensors) as floats; one host synchronisation for all tensors."""
     tensors = {k: v for k, v in metrics.items() if isinstance(v, torch.Tensor)}
@@ -99,7 +121,12 @@ def checked_update(
     With ``read``, the metrics are returned as floats and any non-finite one is an AgentError;
     without, they are returned as the agent gave them (read them later with :func:`checked_metrics`).
     """
-    method = agent.pretrain_update if pretrain else agent.update
+    method = getattr(agent, "pretrain_update" if pretrain else "update", None)
+    if not callable(method):
+        raise AgentError(
+            f"{_name(agent)} has no pretrain_update, but the run asks for pre-training steps "
+            "(--pretrain-updates): subclass pisac_bench.agents.Agent or implement it"
+        )
     try:
         metrics = method(batch)
     except Exception as error:

@@ -18,7 +18,7 @@ from pisac_bench.agents.registry import make_agent, resolve_agent_class
 from pisac_bench.errors import AgentError
 from pisac_bench.validation import positive_int
 
-__all__ = ["BuiltAgent", "agent_obs_kind", "build_agent"]
+__all__ = ["BuiltAgent", "agent_obs_kind", "agent_pretrain_updates", "build_agent"]
 
 
 def agent_obs_kind(agent_class: type) -> str:
@@ -32,6 +32,28 @@ def _positive_int_attribute(agent: Any, name: str, default: int, minimum: int) -
     try:
         return positive_int(getattr(agent, name, default), where, minimum=minimum)
     except ValueError as error:  # the agent broke the contract, not the user's input
+        raise AgentError(f"{error} (see docs/agents.md)") from None
+
+
+def agent_pretrain_updates(agent: Any, task: Any) -> int:
+    """The pre-training steps ``agent`` asks for ``task``.
+
+    From its optional ``pretrain_updates``; none without it, as the contract says.
+
+    Raises:
+        AgentError: ``pretrain_updates`` raised, or gave no int >= 0.
+    """
+    method = getattr(agent, "pretrain_updates", None)
+    if method is None:
+        return 0
+    where = f"{type(agent).__module__}:{type(agent).__qualname__}.pretrain_updates"
+    try:
+        asked = method(task)
+    except Exception as error:
+        raise AgentError(f"{where} raised {type(error).__name__}: {error}") from error
+    try:
+        return positive_int(asked, where, minimum=0)
+    except ValueError as error:
         raise AgentError(f"{error} (see docs/agents.md)") from None
 
 

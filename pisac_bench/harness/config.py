@@ -15,7 +15,14 @@ from typing import Any
 from pisac_bench.tasks import DEFAULT_PROTOCOL, PROTOCOLS, WRAPPER_SETTINGS, TaskSpec, task_table
 from pisac_bench.validation import positive_int
 
-__all__ = ["ResolvedRun", "RunConfig", "check_budget_trains", "parse_env_steps", "resolve_run"]
+__all__ = [
+    "ResolvedRun",
+    "RunConfig",
+    "check_budget_trains",
+    "check_counts",
+    "parse_env_steps",
+    "resolve_run",
+]
 
 #: Replay capacity of the protocol, in slots (about agent steps).
 REPLAY_CAPACITY = 100_000
@@ -60,7 +67,12 @@ IDENTITY_DEFAULTS: dict[str, Any] = {
     "protocol": DEFAULT_PROTOCOL,
     "init_representation": None,
     "numerics": "fast",
+    "updates_every_agent_steps": None,
 }
+
+#: The protocol's update interval: update points after every training agent step (the task table
+#: has no other; PI-SAC, SAC, CURL and DrQ all train after every agent step).
+PROTOCOL_UPDATES_EVERY_AGENT_STEPS = 1
 
 
 @dataclass
@@ -91,7 +103,11 @@ class RunConfig:
     initial_collect_agent_steps: int | None = None
     """Random-policy agent steps before training (protocol: the task's)."""
     updates_per_agent_step: int | None = None
-    """Gradient steps per agent step after the collection (protocol: the task's)."""
+    """Gradient steps per agent step after the collection (protocol: the task's); with
+    updates_every_agent_steps K, gradient steps at every K-th agent step."""
+    updates_every_agent_steps: int | None = None
+    """A fractional update rate: update only after every K-th training agent step (DrQ-v2 trains
+    after every second: 2, with updates_per_agent_step 1); protocol: 1, off-protocol otherwise."""
     eval_every_env_steps: int | None = None
     """Evaluation interval (protocol: the task's)."""
     pretrain_updates: int | None = None
@@ -144,13 +160,31 @@ class ResolvedRun:
     action_repeat: int
     initial_collect_agent_steps: int
     updates_per_agent_step: int
+    updates_every_agent_steps: int
     eval_every_env_steps: int
     eval_workers: int
     pretrain_updates: int
     off_protocol_reasons: tuple[str, ...]
 
+    def updates_after_agent_step(self, agent_steps: int) -> int:
+        """Gradient steps after the agent step that brought the run to ``agent_steps`` agent steps.
 
-def _check_counts(config: RunConfig) -> None:
+        None during the collection (its last step is followed by the pre-training instead);
+        after it, ``updates_per_agent_step`` after every ``updates_every_agent_steps``-th one.
+
+        Example:
+            >>> run = resolve_run(RunConfig("sac", "cartpole-swingup", updates_every_agent_steps=2,
+            ...                             updates_per_agent_step=1), "pixels", (), 8)
+            >>> [run.updates_after_agent_step(n) for n in (1000, 1001, 1002, 1003, 1004)]
+            [0, 0, 1, 0, 1]
+        """
+        training = agent_steps - self.initial_collect_agent_steps
+        if training <= 0 or training % self.updates_every_agent_steps:
+            return 0
+        return self.updates_per_agent_step
+
+
+def check_counts(config: RunConfig) -> None:
     """The counts and limits of ``config`` that have no protocol value."""
     for name in ("budget_env_steps", "eval_episodes", "checkpoint_every_env_steps"):
         positive_int(getattr(config, name), name)
@@ -197,7 +231,7 @@ def resolve_run(
     """
     spec = task_table(config.protocol).get(config.task)
     reasons = list(env_off_protocol)
-    _check_counts(config)
+    check_counts(config)
     pretrain = agent_pretrain_updates
     if config.pretrain_updates is not None:
         pretrain = positive_int(config.pretrain_updates, "pretrain_updates", minimum=0)
@@ -211,7 +245,11 @@ def resolve_run(
             ("eval_every_env_steps", 1),
         )
     }
+    every = PROTOCOL_UPDATES_EVERY_AGENT_STEPS
+    if config.updates_every_agent_steps is not None:
+        every = positive_int(config.updates_every_agent_steps, "updates_every_agent_steps")
     for name, value, protocol in (
+        ("updates_every_agent_steps", every, PROTOCOL_UPDATES_EVERY_AGENT_STEPS),
         ("eval_episodes", config.eval_episodes, WRAPPER_SETTINGS["eval_episodes"]),
         ("replay_capacity", config.replay_capacity, REPLAY_CAPACITY),
     ):
@@ -228,6 +266,7 @@ def resolve_run(
         obs_kind=obs_kind,
         action_repeat=action_repeat,
         **picked,
+        updates_every_agent_steps=every,
         eval_workers=workers,
         pretrain_updates=pretrain,
         off_protocol_reasons=tuple(reasons),
@@ -252,8 +291,18 @@ def check_budget_trains(run: ResolvedRun) -> None:
     """
     budget = run.config.budget_env_steps
     collect_env_steps = run.initial_collect_agent_steps * run.action_repeat
-    if budget > collect_env_steps:
+    every = run.updates_every_agent_steps
+    first_update_env_steps = collect_env_steps + every * run.action_repeat
+    if budget > collect_env_steps and (every == 1 or budget >= first_update_env_steps):
         return
+    if budget > collect_env_steps:
+        raise ValueError(
+            f"the budget of {budget:,} env steps ends before the first update point: the initial "
+            f"collection takes {collect_env_steps:,} env steps and updates_every_agent_steps "
+            f"{every} puts the first gradient step {every} agent steps (x action repeat "
+            f"{run.action_repeat}) after it, at {first_update_env_steps:,} env steps. Give "
+            f"--env-steps of at least {first_update_env_steps:,}"
+        )
     pretrain = (
         f" and none of its {run.pretrain_updates:,} pre-training steps" if run.pretrain_updates else ""
     )

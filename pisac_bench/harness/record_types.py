@@ -84,6 +84,9 @@ class ConfigRecord(TypedDict, total=False):
     machine: dict[str, str]
     init_representation: dict[str, Any]
     """The source of a frozen representation (task transfer), when the run started from one."""
+    origin: dict[str, Any]
+    """Where the run was trained when not by ``train``: ``kind`` (``own_loop``), ``code``, the
+    user's stated ``settings`` (:mod:`pisac_bench.own_loop`)."""
 
 
 #: One line of ``metrics.jsonl``: the counters, then the mean of each metric over its window.

@@ -179,8 +179,15 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _agent_label(config: ConfigRecord) -> str:
-    """The agent as the report names it; a transfer run names its frozen source too."""
+    """The agent as the report names it.
+
+    A transfer run names its frozen source too, and a run trained outside the harness its origin
+    (``random-search (own loop)``).
+    """
     agent = str(config["config"]["agent"])
+    origin = config.get("origin")
+    if origin:
+        agent = f"{agent} ({str(origin.get('kind', 'outside the harness')).replace('_', ' ')})"
     source = config.get("init_representation")
     if source is None:
         return agent

@@ -17,11 +17,17 @@ from typing import Any, Protocol, cast
 import numpy as np
 
 from pisac_bench import seeding
+from pisac_bench.agents.context import RunContext, RunProtocol
 from pisac_bench.agents.device import torch_threads
 from pisac_bench.doctor import compute_info, gl_info
-from pisac_bench.harness.agent_setup import BuiltAgent, agent_obs_kind, build_agent
+from pisac_bench.harness.agent_setup import (
+    BuiltAgent,
+    agent_obs_kind,
+    agent_pretrain_updates,
+    build_agent,
+)
 from pisac_bench.harness.checkpoint import LoopState
-from pisac_bench.harness.config import ResolvedRun, RunConfig, resolve_run
+from pisac_bench.harness.config import ResolvedRun, RunConfig, check_counts, resolve_run
 from pisac_bench.harness.prefetch import BatchPrefetcher
 from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
 from pisac_bench.harness.run_evals import RunEvaluator, check_video_points
@@ -37,11 +43,14 @@ __all__ = [
     "HarnessEnv",
     "Run",
     "build_run",
+    "check_before_building",
     "config_record",
     "default_env_factory",
     "env_kwargs",
     "package_versions",
+    "run_protocol",
     "run_summary",
+    "summary_record",
 ]
 
 
@@ -109,6 +118,8 @@ class Run:
     action_rng: np.random.Generator
     loop: LoopState
     prefetcher: BatchPrefetcher
+    context: RunContext
+    """What the agent is told of the run (its ``bind_run_context``); follows ``loop``."""
     evals: list[EvalEntry] = field(default_factory=list)
     transfer: dict[str, Any] | None = None
     """The source of a frozen representation (``--init-representation``), once loaded."""
@@ -130,20 +141,58 @@ class Run:
         self.env.close()
 
 
+def check_before_building(config: RunConfig) -> str:
+    """Every check of ``config`` that needs no env or agent; returns the agent's obs kind.
+
+    Resolves the agent class (refusing an unknown one), the counts, the env settings (the task,
+    the overrides, the protocol), the protocol values with their off-protocol reasons, the video
+    points, the transfer target and, for an agent that declares its options' dataclass
+    (``config_class``, as the reference agents do), its options. Builds and writes nothing, so a
+    bad input is refused before a MuJoCo env or a renderer exists.
+
+    Raises:
+        ValueError: what :func:`build_run` would refuse of these.
+        TypeError: the named class is not an agent.
+    """
+    from pisac_bench.agents.options import config_from_options
+    from pisac_bench.agents.registry import resolve_agent_class
+    from pisac_bench.wrappers import resolve_env_settings
+
+    agent_class = resolve_agent_class(config.agent)
+    obs_kind = agent_obs_kind(agent_class)
+    check_counts(config)
+    settings = resolve_env_settings(config.task, obs=obs_kind, **env_kwargs(config))  # type: ignore[arg-type]
+    resolved = resolve_run(config, obs_kind, settings.off_protocol_reasons, settings.action_repeat)
+    schedule = EvalSchedule(
+        resolved.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
+    )
+    check_video_points(config.video_env_steps, schedule)
+    check_target(config)
+    options_class = getattr(agent_class, "config_class", None)
+    if dataclasses.is_dataclass(options_class) and isinstance(options_class, type):
+        try:
+            config_from_options(options_class, frozen_agent_config(config))
+        except (TypeError, ValueError) as error:
+            raise ValueError(
+                f"agent {config.agent!r} refused its options {config.agent_config}: {error}"
+            ) from error
+    return obs_kind
+
+
 def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None = None) -> Run:
     """Build and validate a run's objects; writes no file.
 
-    ``env_factory`` builds the training and evaluation envs (default ``make_env``; tests pass fakes).
+    :func:`check_before_building` runs first: a bad count, task, override, video point or (for
+    the reference agents) option builds no env. ``env_factory`` builds the training and evaluation
+    envs (default ``make_env``; tests pass fakes).
 
     Raises:
         ValueError: an unknown task or agent, bad settings or agent options, an unusable device.
         TypeError: the named class is not an agent.
         AgentError: the agent's constructor failed.
     """
-    from pisac_bench.agents.registry import resolve_agent_class
-
+    obs_kind = check_before_building(config)
     env_factory = env_factory or default_env_factory()
-    obs_kind = agent_obs_kind(resolve_agent_class(config.agent))
     train_seed = seeding.train_env_seed(config.seed)
     env = env_factory(config.task, obs=obs_kind, seed=train_seed, **env_kwargs(config))
     try:
@@ -177,7 +226,6 @@ def _assemble(
     obs_kind: str,
     train_seed: int,
 ) -> Run:
-    check_target(config)
     built = build_agent(
         config.agent,
         env.observation_space,
@@ -187,7 +235,7 @@ def _assemble(
         agent_config=frozen_agent_config(config),
     )
     settings = env.settings
-    asked = int(built.agent.pretrain_updates(task_table(config.protocol).get(config.task)))
+    asked = agent_pretrain_updates(built.agent, task_table(config.protocol).get(config.task))
     resolved = resolve_run(
         config, obs_kind, settings.off_protocol_reasons, settings.action_repeat, asked
     )
@@ -211,6 +259,7 @@ def _assemble(
         frame_stack=settings.frame_stack if obs_kind == "pixels" else None,
         seed=seeding.agent_seed(config.seed) + 1,
     )
+    loop = LoopState(next_checkpoint_env_steps=config.checkpoint_every_env_steps)
     return Run(
         config=config,
         resolved=resolved,
@@ -220,8 +269,29 @@ def _assemble(
         schedule=schedule,
         evaluator=evaluator,
         action_rng=np.random.default_rng(train_seed + 1),
-        loop=LoopState(next_checkpoint_env_steps=config.checkpoint_every_env_steps),
+        loop=loop,
         prefetcher=BatchPrefetcher(buffer, built.batch_size, built.window_agent_steps, built.device),
+        context=RunContext(run_protocol(resolved), loop),
+    )
+
+
+def run_protocol(resolved: ResolvedRun) -> RunProtocol:
+    """The resolved settings an agent is told of (:class:`~pisac_bench.agents.context.RunProtocol`)."""
+    config = resolved.config
+    return RunProtocol(
+        task=config.task,
+        protocol=config.protocol,
+        seed=config.seed,
+        budget_env_steps=config.budget_env_steps,
+        obs_kind=resolved.obs_kind,
+        action_repeat=resolved.action_repeat,
+        initial_collect_agent_steps=resolved.initial_collect_agent_steps,
+        pretrain_updates=resolved.pretrain_updates,
+        updates_per_agent_step=resolved.updates_per_agent_step,
+        updates_every_agent_steps=resolved.updates_every_agent_steps,
+        eval_every_env_steps=resolved.eval_every_env_steps,
+        eval_episodes=config.eval_episodes,
+        off_protocol_reasons=resolved.off_protocol_reasons,
     )
 
 
@@ -236,6 +306,7 @@ def config_record(run: Run) -> ConfigRecord:
             "action_repeat": resolved.action_repeat,
             "initial_collect_agent_steps": resolved.initial_collect_agent_steps,
             "updates_per_agent_step": resolved.updates_per_agent_step,
+            "updates_every_agent_steps": resolved.updates_every_agent_steps,
             "eval_every_env_steps": resolved.eval_every_env_steps,
             "eval_episodes": config.eval_episodes,
             "eval_workers": resolved.eval_workers,
@@ -263,7 +334,24 @@ def config_record(run: Run) -> ConfigRecord:
 
 def run_summary(run: Run, status: str, timing: dict[str, Any], reason: str | None = None) -> RunSummary:
     """``summary.json`` of a run now; ``timing`` is :meth:`RunClock.summary_fields`."""
-    evals, loop, config = run.evals, run.loop, run.config
+    off_protocol = bool(run.resolved.off_protocol_reasons)
+    return summary_record(run.config, run.loop, run.evals, off_protocol, timing, status, reason)
+
+
+def summary_record(
+    config: RunConfig,
+    counters: LoopState,
+    evals: list[EvalEntry],
+    off_protocol: bool,
+    timing: dict[str, Any],
+    status: str,
+    reason: str | None = None,
+) -> RunSummary:
+    """``summary.json`` of a run of ``config`` at ``counters`` with ``evals``.
+
+    Both ``train``'s and an own loop's (:mod:`pisac_bench.own_loop`); ``timing`` gives the
+    ``*_this_session`` fields.
+    """
     return {
         "status": status,
         "reason": reason,
@@ -271,13 +359,13 @@ def run_summary(run: Run, status: str, timing: dict[str, Any], reason: str | Non
         "task": config.task,
         "seed": config.seed,
         "budget_env_steps": config.budget_env_steps,
-        "env_steps": loop.env_steps,
-        "agent_steps": loop.agent_steps,
-        "updates": loop.updates,
+        "env_steps": counters.env_steps,
+        "agent_steps": counters.agent_steps,
+        "updates": counters.updates,
         "evals": len(evals),
         "last_eval_mean_return": evals[-1]["mean_return"] if evals else None,
         "milestones": {str(e["env_steps"]): e["mean_return"] for e in evals if e["milestone"]},
-        "off_protocol": bool(run.resolved.off_protocol_reasons),
+        "off_protocol": off_protocol,
         "wall_s_this_session": timing["wall_s_this_session"],
         "train_agent_steps_per_s_this_session": timing["train_agent_steps_per_s_this_session"],
         "eval_wall_s_this_session": timing["eval_wall_s_this_session"],

@@ -4,7 +4,8 @@ Per run (units in the names):
 1. evaluate at env step 0;
 2. ``initial_collect_agent_steps`` agent steps with uniform random actions (their env steps count
    toward the budget), then the agent's pre-training (PI-SAC: the task's CEB steps; no env steps);
-3. then per agent step: act (explore) -> env step -> store -> ``updates_per_agent_step`` updates;
+3. then per agent step: act (explore) -> env step -> store -> ``updates_per_agent_step`` updates
+   (after every ``updates_every_agent_steps``-th agent step; protocol: every one);
 4. after any agent step that reaches an evaluation point: ``eval_episodes`` deterministic episodes
    on separate environments with their own seeds (:mod:`pisac_bench.harness.run_evals`);
 5. at the first episode end after every ``checkpoint_every_env_steps`` (and at the end): a
@@ -24,7 +25,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.agents.checks import AgentError, checked_act, checked_update
+from pisac_bench.agents.checks import AgentError, checked_act, checked_bind, checked_update
 from pisac_bench.agents.device import torch_threads, tune_cpu_allocator
 from pisac_bench.harness.checkpoint import (
     CheckpointError,
@@ -79,6 +80,7 @@ class _Session:
     def updates(self, count: int, pretrain: bool) -> None:
         """``count`` updates (or pre-training steps), each batch drawn while the previous trains."""
         run = self.run
+        run.context.set_phase("pretraining" if pretrain else "training")
         for batch in run.prefetcher.batches(count):
             metrics = checked_update(run.built.agent, batch, pretrain=pretrain, read=False)
             run.loop.pretrain_updates += int(pretrain)
@@ -87,9 +89,12 @@ class _Session:
 
     def evaluate(self) -> None:
         run, started = self.run, time.perf_counter()
+        phase = run.context.phase
+        run.context.set_phase("evaluation")
         try:
             entry = run.evaluator.evaluate(run.built.agent, run.env.action_space, run.loop)
         finally:
+            run.context.set_phase(phase)
             self.clock.add_eval(time.perf_counter() - started)
         run.evals.append(entry)
         run.loop.evals_done += 1
@@ -124,8 +129,10 @@ class _Session:
         collect = run.resolved.initial_collect_agent_steps
         started = time.perf_counter()
         if loop.agent_steps < collect:
+            run.context.set_phase("collection")
             action = run.random_action()
         else:
+            run.context.set_phase("training")
             action = checked_act(run.built.agent, obs, explore=True, action_space=run.env.action_space)
         obs, reward, terminated, truncated, info = run.env.step(action)
         run.buffer.add_step(action, float(reward), terminated, obs)
@@ -136,7 +143,7 @@ class _Session:
             self.updates(run.resolved.pretrain_updates - loop.pretrain_updates, pretrain=True)
             self.clock.exclude_from_episode(time.perf_counter() - started)
         elif loop.agent_steps > collect:
-            self.updates(run.resolved.updates_per_agent_step, pretrain=False)
+            self.updates(run.resolved.updates_after_agent_step(loop.agent_steps), pretrain=False)
             self.clock.add_train_agent_step(time.perf_counter() - started)
         if run.schedule.is_eval_point(loop.env_steps):
             self.evaluate()
@@ -205,12 +212,15 @@ def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
             record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
         )
         run.evals = [e for e in record.evals() if e["env_steps"] <= run.loop.env_steps]
+        run.context.follow(run.loop)
         lines = record.metrics_through(run.loop.updates, run.loop.pretrain_updates)
         recorded = record.config().get("torch_threads") if record.exists() else None
         threads = thread_change_warning(recorded, torch_threads())
         if threads is not None:
             print(f"warning: {record.dir}: {threads}", file=sys.stderr)
     _check_space_for_next_checkpoint(run, record.dir)
+    run.context.set_phase(_phase_at(run))
+    checked_bind(run.built.agent, run.context)
     tensorboard = record.dir / "tensorboard" if run.config.tensorboard else None
     metrics = MetricWriter(run.config.agent, run.config.metrics_every_updates, lines, tensorboard)
     if plan.warning is not None:
@@ -223,6 +233,12 @@ def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
     record.write_config(config_record(run))
     record.write_summary(session.summary("running"))
     return session
+
+
+def _phase_at(run: Run) -> str:
+    """The phase a run (fresh or resumed) is in before its next agent step."""
+    collect = run.resolved.initial_collect_agent_steps
+    return "collection" if run.loop.agent_steps < collect else "training"
 
 
 def _train_to_end(session: _Session) -> str | None:

@@ -84,6 +84,13 @@ def verification_config(record: RunRecord, env_steps: int | None) -> RunConfig:
     if not record.exists():
         raise RunRecordError(f"{record.dir} holds no run record (no config.json); give a run directory")
     saved = record.config()
+    origin = saved.get("origin")
+    if origin:
+        raise RunRecordError(
+            f"{record.dir} was trained outside the harness ({str(origin.get('kind')).replace('_', ' ')}, "
+            f"code {origin.get('code')}): verify reruns only what pisac-bench train ran; rerun "
+            "that code with the record's seed and compare its evals.json"
+        )
     known = {f.name for f in dataclasses.fields(RunConfig)}
     given = dict(saved.get("config", {}))
     unknown = sorted(set(given) - known)

@@ -61,10 +61,24 @@ class AgentMatrix:
 
 
 def agent_label(entry: dict[str, Any]) -> str:
-    """How an entry's agent is named in tables: measured by name; reported with its source."""
+    """How an entry's agent is named in tables.
+
+    Measured by name (trained in a loop of one's own: marked so); imported runs marked so;
+    reported with its source.
+
+    >>> agent_label({"agent": {"name": "drqv2"}, "provenance": {"kind": "measured",
+    ...              "runs": [{"origin": {"kind": "own_loop", "code": "x"}}]}})
+    'drqv2 (own loop)'
+    """
     name = entry["agent"]["name"]
-    if entry["provenance"]["kind"] == "reported":
-        return f"{name} [{entry['provenance']['source']}]"
+    provenance = entry["provenance"]
+    if provenance["kind"] == "reported":
+        return f"{name} [{provenance['source']}]"
+    if provenance["kind"] == "imported":
+        return f"{name} (imported)"
+    origins = {run["origin"]["kind"] for run in provenance.get("runs", []) if run.get("origin")}
+    if origins:
+        return f"{name} ({', '.join(sorted(origins)).replace('_', ' ')})"
     return name
 
 

@@ -117,7 +117,8 @@ def _row_key(config: ConfigRecord) -> tuple[str, str, str]:
     """A run's leaderboard row: its agent, its options (JSON) and its task.
 
     A transfer run's options include what its row depends on of its source: the source's agent,
-    task, options and the frozen parts (not its seed or run directory, which are per run).
+    task, options and the frozen parts (not its seed or run directory, which are per run); a run
+    trained outside the harness, its origin's kind and code.
     """
     cfg = config["config"]
     options = dict(cfg.get("agent_config", {}))
@@ -125,6 +126,9 @@ def _row_key(config: ConfigRecord) -> tuple[str, str, str]:
     if source is not None:
         keys = ("agent", "task", "agent_config", "frozen")
         options["init_representation"] = {key: source[key] for key in keys}
+    origin = config.get("origin")
+    if origin:  # a loop of one's own: one row per code reference, never beside train's runs
+        options["origin"] = {"kind": origin["kind"], "code": origin["code"]}
     return cfg["agent"], json.dumps(options, sort_keys=True), cfg["task"]
 
 
@@ -198,31 +202,41 @@ def _entry(
         for _, c, s in reached
     ]
     first = reached[0][1]
+    version = first["versions"].get("pisac-bench", "")
+    options = json.loads(agent_config)
+    source = options.pop("init_representation", None)
+    options.pop("origin", None)  # in each run's origin, and the code in the agent's source
+    agent_entry = {
+        "name": agent_name or agent,
+        "version": version,
+        "source": first.get("agent_class", agent),
+        "config": options,
+        **({"init_representation": source} if source is not None else {}),
+    }
+    origin = first.get("origin") or {}
+    if origin.get("kind") == "imported":
+        return scored_entry(
+            agent_entry,
+            task,
+            budget,
+            scores,
+            imported_provenance(origin, reached),
+            {"episodes": first["resolved"].get("eval_episodes"), "deterministic": None},
+        )
     runs = [
         {
-            "run_id": f"{agent}/{task}/seed_{c['config']['seed']}",
-            "seed": int(c["config"]["seed"]),
-            "config_sha256": file_sha256(Path(p) / "config.json"),
-            "records_sha256": record_hashes(Path(p)),
+            **_run_identity(Path(p), c),
             "device": str(c.get("device", "")),
             "dtype": str(c.get("dtype", "")),
             "versions": run_versions(c.get("versions", {})),
             "numerics": run_numerics(c),
             **_source_run(c),
+            **({"origin": run_origin(c["origin"])} if c.get("origin") else {}),
         }
         for p, c, _ in reached
     ]
-    version = first["versions"].get("pisac-bench", "")
-    options = json.loads(agent_config)
-    source = options.pop("init_representation", None)
     return scored_entry(
-        {
-            "name": agent_name or agent,
-            "version": version,
-            "source": first.get("agent_class", agent),
-            "config": options,
-            **({"init_representation": source} if source is not None else {}),
-        },
+        agent_entry,
         task,
         budget,
         scores,
@@ -238,6 +252,34 @@ def _entry(
             "action_repeat": int(first["resolved"]["action_repeat"]),
         },
     )
+
+
+def imported_provenance(
+    origin: dict[str, Any], reached: list[tuple[Path, ConfigRecord, RunSummary]]
+) -> dict[str, Any]:
+    """The provenance of an entry of imported runs.
+
+    Where the numbers come from, as the import stated it (source, code, hardware, protocol
+    statement), and each run's record digests.
+    """
+    from pisac_bench.leaderboards.curves import IMPORT_FIELDS
+
+    return {
+        "kind": "imported",
+        **{key: str(origin[key]) for key in IMPORT_FIELDS},
+        "runs": [_run_identity(Path(p), c) for p, c, _ in reached],
+    }
+
+
+def _run_identity(run_dir: Path, config: ConfigRecord) -> dict[str, Any]:
+    """A run in its entry: its id (``AGENT/TASK/seed_N``), seed and the digests of its record."""
+    cfg = config["config"]
+    return {
+        "run_id": f"{cfg['agent']}/{cfg['task']}/seed_{cfg['seed']}",
+        "seed": int(cfg["seed"]),
+        "config_sha256": file_sha256(run_dir / "config.json"),
+        "records_sha256": record_hashes(run_dir),
+    }
 
 
 #: The files of a run record that a measured entry is built from, hashed into its entry.
@@ -260,7 +302,7 @@ def record_problems(data: dict[str, Any], records_dir: str | Path) -> list[str]:
     problems = []
     for i, entry in enumerate(data["entries"]):
         provenance = entry["provenance"]
-        if provenance.get("kind") != "measured":
+        if provenance.get("kind") not in ("measured", "imported"):
             continue
         scores = {s["seed"]: s["score"] for s in entry["scores"]}
         for run in provenance["runs"]:
@@ -307,6 +349,18 @@ def run_numerics(config: ConfigRecord) -> dict[str, Any]:
         "cpu": numerics.get("cpu", compute.get("cpu")),
         "cpu_capability": numerics.get("torch_cpu_capability", compute.get("cpu_capability")),
         "cpu_flags": numerics.get("cpu_flags"),
+    }
+
+
+def run_origin(origin: dict[str, Any]) -> dict[str, Any]:
+    """A run's ``origin`` in its entry, for a run trained outside ``train``.
+
+    Its kind, its code reference and what the user stated of its loop (:mod:`pisac_bench.own_loop`).
+    """
+    return {
+        "kind": str(origin["kind"]),
+        "code": str(origin["code"]),
+        "settings": dict(origin.get("settings", {})),
     }
 
 

@@ -71,7 +71,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
     merged = merge_entries(base, entries, replace=args.replace)
     write_leaderboard(merged, out)
     action = "merged into" if base["entries"] else "written to"
-    print(f"{len(entries)} measured entries {action} {out} ({len(merged['entries'])} entries in all)")
+    imported = sum(e["provenance"]["kind"] == "imported" for e in entries)
+    kinds = f"{len(entries) - imported} measured" + (f" and {imported} imported" if imported else "")
+    print(f"{kinds} entries {action} {out} ({len(merged['entries'])} entries in all)")
     return 0
 
 
@@ -174,11 +176,35 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_curves(args: argparse.Namespace) -> int:
+    from pisac_bench.leaderboards.curves import curves_from_records, curves_from_reference, write_curves
+
+    curves = curves_from_records(args.curves) if args.curves else {}
+    if args.reference_dir:
+        reference = curves_from_reference(args.reference_dir)
+        clash = sorted(set(curves) & set(reference))
+        if clash:
+            raise ValueError(f"run records and reference curves both give {clash[0]}")
+        curves.update(reference)
+    text = write_curves(curves, args.output)
+    if args.output is None:
+        print(text, end="")
+    else:
+        print(f"{len(curves)} curves ({text.count(chr(10)) - 1} rows) written to {args.output}")
+    return 0
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from pisac_bench.leaderboards.aggregate import model_index, score_matrices
     from pisac_bench.leaderboards.compare import resolve_label
     from pisac_bench.leaderboards.validate import load_leaderboard
 
+    if args.curves is not None or args.reference_dir:
+        if args.file is not None:
+            raise ValueError("--curves exports run records' curves, not a leaderboard file: drop FILE")
+        return _export_curves(args)
+    if args.file is None:
+        raise ValueError("give a leaderboard FILE, or --curves RUNS for the long curves CSV")
     data = load_leaderboard(args.file)
     exported: Any
     if args.format == "model-index":
@@ -270,8 +296,25 @@ def _add_reading_commands(cmds: Any) -> None:
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
     p.set_defaults(func=_cmd_compare)
 
-    p = cmds.add_parser("export", help="rliable score matrices, or Hugging Face model-index metadata")
-    p.add_argument("file")
+    p = cmds.add_parser(
+        "export",
+        help="rliable score matrices or Hugging Face model-index metadata of a leaderboard; "
+        "--curves: per-seed curves of run records as a long CSV",
+    )
+    p.add_argument("file", nargs="?", default=None, help="a leaderboard file (not with --curves)")
+    p.add_argument(
+        "--curves",
+        nargs="*",
+        default=None,
+        metavar="RUNS",
+        help="run directories (or directories holding them): every evaluation episode as rows "
+        "agent,task,seed,env_steps,episode,return (pisac-bench import reads it)",
+    )
+    p.add_argument(
+        "--reference-dir",
+        default=None,
+        help="with --curves: also the DrQ and DrQ-v2 per-seed curves of this reference directory",
+    )
     p.add_argument("--format", choices=["rliable", "model-index"], default="rliable")
     p.add_argument("--agent", nargs="*", default=None, help="agents (model-index: exactly one)")
     p.add_argument("--tasks", nargs="*", default=None)

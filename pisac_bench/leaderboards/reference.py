@@ -24,7 +24,7 @@ from typing import Any
 from pisac_bench.leaderboards.build import empty_leaderboard, scored_entry
 from pisac_bench.tasks import MILESTONES_ENV_STEPS, TASKS
 
-__all__ = ["AGENT_CODE", "build_reference", "task_name"]
+__all__ = ["AGENT_CODE", "build_reference", "drq_rows", "drqv2_rows", "task_name"]
 
 #: Where each published agent's code is.
 AGENT_CODE = {
@@ -163,7 +163,8 @@ def _per_seed(
     return entries
 
 
-def _drq_rows(path: Path) -> list[tuple[str, str, int, float]]:
+def drq_rows(path: Path) -> list[tuple[str, str, int, float]]:
+    """``(task, seed, env_steps, return)`` rows of a DrQ per-seed file (``env``, ``step`` columns)."""
     with path.open(newline="") as handle:
         return [
             (r["env"], r["seed"], int(float(r["step"])), float(r["episode_reward"]))
@@ -171,7 +172,8 @@ def _drq_rows(path: Path) -> list[tuple[str, str, int, float]]:
         ]
 
 
-def _drqv2_rows(directory: Path) -> list[tuple[str, str, int, float]]:
+def drqv2_rows(directory: Path) -> list[tuple[str, str, int, float]]:
+    """``(task, seed, env_steps, return)`` rows of DrQ-v2's ``dmc_*.csv`` files (``frame`` counts env steps)."""
     rows: list[tuple[str, str, int, float]] = []
     for path in sorted(directory.glob("dmc_*.csv")):
         with path.open(newline="") as handle:
@@ -203,19 +205,19 @@ def build_reference(reference_dir: str | Path) -> dict[str, Any]:
     data["sources"] = {**published["sources"], **PER_SEED_SOURCES}
     entries = _reported(published)
     entries += _per_seed(
-        _drq_rows(root / "drq_dmc_planet_bench.csv"),
+        drq_rows(root / "drq_dmc_planet_bench.csv"),
         agent="DrQ",
         source="drq-planet-bench",
         action_repeat=PLANET_ACTION_REPEAT,
     )
     entries += _per_seed(
-        _drq_rows(root / "drq_dmc_dreamer_bench.csv"),
+        drq_rows(root / "drq_dmc_dreamer_bench.csv"),
         agent="DrQ",
         source="drq-dreamer-bench",
         action_repeat=2,
     )
     entries += _per_seed(
-        _drqv2_rows(root / "drqv2_curves"), agent="DrQ-v2", source="drqv2-curves", action_repeat=2
+        drqv2_rows(root / "drqv2_curves"), agent="DrQ-v2", source="drqv2-curves", action_repeat=2
     )
     data["entries"] = entries
     return data

@@ -8,6 +8,8 @@ Consistency checks, beyond the schema:
   ``std`` their sample standard deviation (ddof=1; null with one seed);
 - measured entries carry per-seed scores, the file's protocol hash, one run per seed, and the
   protocol's evaluation (10 deterministic episodes);
+- imported entries (runs made elsewhere, ``pisac-bench import``) state their source, code,
+  hardware and protocol statement (the schema refuses one without) and one run per seed;
 - reported entries name a source of the file's ``sources``;
 - no two entries share agent name and version, source, task and budget.
 
@@ -221,7 +223,13 @@ def _schema_problems(data: Any) -> list[LeaderboardProblem]:
 def entry_key(entry: dict[str, Any]) -> tuple[Any, ...]:
     """What makes an entry unique: agent name and version, source, task, budget."""
     provenance = entry.get("provenance", {})
-    source = provenance.get("source", "measured") if provenance.get("kind") == "reported" else "measured"
+    kind = provenance.get("kind")
+    if kind == "reported":
+        source = provenance.get("source", "measured")
+    elif kind == "imported":
+        source = f"imported: {provenance.get('source')}"
+    else:
+        source = "measured"
     agent = entry.get("agent", {})
     return (
         agent.get("name"),
@@ -311,6 +319,10 @@ def _entry_problems(entry: dict[str, Any], at: str, data: dict[str, Any]) -> lis
     provenance = entry["provenance"]
     if provenance["kind"] == "measured":
         _measured_problems(entry, data, problem)
+    elif provenance["kind"] == "imported":
+        run_seeds = sorted(r["seed"] for r in provenance["runs"])
+        if entry["scores"] is None or run_seeds != sorted(s["seed"] for s in entry["scores"]):
+            problem("provenance.runs", f"run seeds {run_seeds} are not the per-seed scores' seeds")
     elif provenance["source"] not in data.get("sources", {}):
         problem("provenance.source", f"{provenance['source']!r} is not a key of $.sources")
     return problems

@@ -143,3 +143,51 @@ class HostReadingAgent(RandomStateAgent):
         scale = torch.ones(obs.shape[-1])  # device audit: default device
         loss = (obs * scale).square().mean()
         return {"loss/critic": loss.item()}  # device audit: host read
+
+
+class ContextRecordingAgent(CountingPretrainAgent):
+    """Logs what the run context says at each call: (call, phase, env_steps, agent_steps,
+    training_agent_steps, updates, pretrain_updates); ``instances`` holds every one built."""
+
+    instances = []
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.log = []
+        self.bound = []
+        self.instances.append(self)
+
+    def bind_run_context(self, context):
+        super().bind_run_context(context)
+        self.bound.append(context)
+
+    def _note(self, call):
+        c = self.run_context
+        self.log.append(
+            (
+                call,
+                c.phase,
+                c.env_steps,
+                c.agent_steps,
+                c.training_agent_steps,
+                c.updates,
+                c.pretrain_updates,
+            )
+        )
+
+    def act(self, obs, *, explore):
+        self._note("act" if explore else "eval_act")
+        return super().act(obs, explore=explore)
+
+    def update(self, batch):
+        self._note("update")
+        return super().update(batch)
+
+    def pretrain_update(self, batch):
+        self._note("pretrain_update")
+        return super().pretrain_update(batch)
+
+
+class RaisingBindAgent(RandomStateAgent):
+    def bind_run_context(self, context):
+        raise RuntimeError("this agent wants a GPU context")

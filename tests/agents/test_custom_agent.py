@@ -75,6 +75,20 @@ def test_cli_check_agent_exit_codes(capsys):
     assert main(["check-agent", "nonsense"]) == 2
 
 
+def test_cli_check_agent_takes_torch_threads(capsys):
+    from tests.agents.custom_agents import ThreadCountingAgent
+
+    for threads in (2, 1):
+        ThreadCountingAgent.seen = {}
+        agent = f"{M}:ThreadCountingAgent"
+        command = ["check-agent", agent, "--random-agent-steps", "10", "--torch-threads", str(threads)]
+        assert main(command) == 0
+        assert ThreadCountingAgent.seen["explore"] == {threads}
+    assert "run context: bound" in capsys.readouterr().out
+    assert main(["check-agent", f"{M}:RandomStateAgent", "--torch-threads", "0"]) == 2
+    assert "--torch-threads must be" in capsys.readouterr().err
+
+
 def test_documented_example_agent_runs():
     """The example in docs/agents.md, run exactly as the docs say."""
     env = {"PYTHONPATH": str(ROOT / "docs" / "examples")}

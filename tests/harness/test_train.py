@@ -223,6 +223,31 @@ def test_bad_config_writes_nothing(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"eval_episodes": 0}, "eval_episodes must be"),
+        ({"budget_env_steps": 0}, "budget_env_steps must be"),
+        ({"env_overrides": {"frame_stack": 4}}, "frame_stack"),
+        ({"video_env_steps": (1500,)}, "not evaluation points"),
+        ({"agent": "sac", "agent_config": {"batchsize": 8}}, "unknown SACConfig options"),
+        ({"agent": "pisac", "agent_config": {"beta": "high"}}, "refused its options"),
+        ({"init_representation": "runs/x", "agent": "sac"}, "cannot start from a frozen"),
+    ],
+)
+def test_bad_input_builds_no_env(tmp_path, changes, message):
+    """Refused before any env (MuJoCo, a renderer) exists: the factory is never called."""
+    built = []
+
+    def counting_factory(*args, **kwargs):
+        built.append(args)
+        return make_fake_env(*args, **kwargs)
+
+    with pytest.raises(ValueError, match=message):
+        train_on(_config(**changes), tmp_path / "run", env_factory=counting_factory)
+    assert built == [] and not (tmp_path / "run").exists()
+
+
 def test_video_is_the_first_evaluation_episode(tmp_path):
     cv2 = pytest.importorskip("cv2", reason="evaluation videos need opencv-python-headless")
     train(_config(budget_env_steps=2000, video_env_steps=(2000,)), tmp_path / "run")

@@ -145,7 +145,7 @@ CASES = [
         "unknown provenance kind",
         _set(["entries", 1, "provenance", "kind"], "rumoured"),
         "$.entries[1].provenance.kind",
-        "is not one of ['measured', 'reported']",
+        "is not one of ['imported', 'measured', 'reported']",
     ),
     (
         "reported without citation",
