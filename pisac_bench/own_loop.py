@@ -51,7 +51,8 @@ from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
 from pisac_bench.harness.records import RunRecord, RunRecordError
 from pisac_bench.harness.run_evals import RunEvaluator
 from pisac_bench.harness.run_lock import own_run_dir
-from pisac_bench.harness.run_setup import env_kwargs, package_versions, summary_record
+from pisac_bench.harness.run_plan import env_kwargs
+from pisac_bench.harness.run_setup import package_versions, summary_record
 from pisac_bench.harness.schedule import EvalSchedule, agent_steps_to_env_steps
 from pisac_bench.numerics import numerics_record
 from pisac_bench.tasks import DEFAULT_PROTOCOL, TASKS, protocol_record

@@ -91,7 +91,7 @@ TRAIN_OPTIONS = [
         "budget at the end of the collection",
         ["--agent", "pisac", "--env-steps", "4000", "--agent-config", "batch_size=2"],
         2,
-        ["no gradient step and none of its 5,000 pre-training steps"],
+        ["ends inside the initial random collection", "no gradient step"],
     ),
     ("portable bf16", ["--numerics", "portable", "--agent-config", "bf16=true"], 2, ["bf16=true"]),
     ("unknown device", ["--device", "tpu9"], 2, ["device 'tpu9' is not a torch device", "cpu, cuda"]),

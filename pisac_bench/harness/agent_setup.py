@@ -12,9 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from pisac_bench.agents.checks import validate_agent_class
 from pisac_bench.agents.contract import Agent
 from pisac_bench.agents.device import resolve_device
-from pisac_bench.agents.registry import make_agent, resolve_agent_class
+from pisac_bench.agents.registry import resolve_agent_class
 from pisac_bench.errors import AgentError
 from pisac_bench.validation import positive_int
 
@@ -72,17 +73,19 @@ class BuiltAgent:
 
 
 def build_agent(
-    name: str,
+    agent: str | type,
     observation_space: Any,
     action_space: Any,
     *,
     seed: int,
     device: str | None,
     agent_config: dict[str, Any],
+    name: str | None = None,
 ) -> BuiltAgent:
-    """Build agent ``name`` (a registered name or ``module:Class``) for an env's spaces.
+    """Build ``agent`` (its class, or a registered name or ``module:Class``) for an env's spaces.
 
-    ``device`` None or ``"auto"`` is CUDA when present, else the CPU.
+    ``device`` None or ``"auto"`` is CUDA when present, else the CPU. ``name`` is how the user named
+    the agent (for messages; default ``agent`` as given).
 
     Raises:
         ValueError: an unknown agent, an unusable device, or options its constructor refuses
@@ -91,12 +94,11 @@ def build_agent(
         AgentError: the constructor raised anything else, or the built agent's ``batch_size`` or
             ``window_agent_steps`` is not a usable int.
     """
-    cls = resolve_agent_class(name)
+    cls = resolve_agent_class(agent) if isinstance(agent, str) else validate_agent_class(agent)
+    name = name or (agent if isinstance(agent, str) else f"{cls.__module__}:{cls.__qualname__}")
     resolved = str(resolve_device(device))
     try:
-        agent = make_agent(
-            name, observation_space, action_space, seed=seed, device=resolved, **agent_config
-        )
+        built = cls(observation_space, action_space, seed=seed, device=resolved, **agent_config)  # type: ignore[call-arg]
     except (TypeError, ValueError) as error:
         raise ValueError(f"agent {name!r} refused its options {agent_config}: {error}") from error
     except Exception as error:
@@ -104,12 +106,12 @@ def build_agent(
             f"constructing agent {name!r} raised {type(error).__name__}: {error}"
         ) from error
     return BuiltAgent(
-        agent=agent,
+        agent=built,
         agent_class=f"{cls.__module__}:{cls.__qualname__}",
         device=resolved,
         obs_kind=agent_obs_kind(cls),
         window_agent_steps=_positive_int_attribute(
-            agent, "window_agent_steps", Agent.window_agent_steps, 2
+            built, "window_agent_steps", Agent.window_agent_steps, 2
         ),
-        batch_size=_positive_int_attribute(agent, "batch_size", Agent.batch_size, 1),
+        batch_size=_positive_int_attribute(built, "batch_size", Agent.batch_size, 1),
     )

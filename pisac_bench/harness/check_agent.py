@@ -80,16 +80,17 @@ def check_agent(
         ValueError: an unknown agent or task, options the agent refuses, an unusable device.
     """
     env_factory = env_factory or default_env_factory()
-    obs_kind = agent_obs_kind(resolve_agent_class(name))
-    env = env_factory(task, obs=obs_kind, seed=seed)
+    agent_class = resolve_agent_class(name)
+    env = env_factory(task, obs=agent_obs_kind(agent_class), seed=seed)
     try:
         built = build_agent(
-            name,
+            agent_class,
             env.observation_space,
             env.action_space,
             seed=seed,
             device=device,
             agent_config=dict(agent_config or {}),
+            name=name,
         )
         audit = DeviceAudit()
         context = _check_context(name, task, seed, built, env, random_agent_steps)

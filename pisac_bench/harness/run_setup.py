@@ -1,7 +1,8 @@
-"""The wiring of one run: its env, agent, replay buffer, schedule and evaluator, and its record dicts.
+"""The wiring of one run: its env, agent, replay buffer and evaluator, and its record dicts.
 
-:func:`build_run` validates everything a run needs (task, agent, options, device, schedule, videos)
-and writes nothing, so a bad input is refused before a run directory is touched.
+:func:`build_run` builds a run from its plan (:func:`~pisac_bench.harness.run_plan.plan_run`,
+which resolved and checked everything a config says before this builds anything) and writes
+nothing, so an agent that fails in its constructor leaves no run directory behind.
 """
 
 from __future__ import annotations
@@ -16,26 +17,24 @@ from typing import Any, Protocol, cast
 
 import numpy as np
 
-from pisac_bench import seeding
 from pisac_bench.agents.context import RunContext, RunProtocol
 from pisac_bench.agents.device import torch_threads
 from pisac_bench.doctor import compute_info, gl_info
 from pisac_bench.harness.agent_setup import (
     BuiltAgent,
-    agent_obs_kind,
     agent_pretrain_updates,
     build_agent,
 )
 from pisac_bench.harness.checkpoint import LoopState
-from pisac_bench.harness.config import ResolvedRun, RunConfig, check_counts, resolve_run
+from pisac_bench.harness.config import ResolvedRun, RunConfig
 from pisac_bench.harness.prefetch import BatchPrefetcher
 from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
-from pisac_bench.harness.run_evals import RunEvaluator, check_video_points
+from pisac_bench.harness.run_evals import RunEvaluator
+from pisac_bench.harness.run_plan import RunPlan
 from pisac_bench.harness.schedule import EvalSchedule
-from pisac_bench.harness.transfer import check_target, frozen_agent_config
 from pisac_bench.numerics import numerics_record
 from pisac_bench.replay import ReplayBuffer, replay_for_spaces
-from pisac_bench.tasks import DEFAULT_PROTOCOL, protocol_record, task_table
+from pisac_bench.tasks import protocol_record, task_table
 from pisac_bench.wrappers.settings import EnvSettings
 
 __all__ = [
@@ -43,10 +42,8 @@ __all__ = [
     "HarnessEnv",
     "Run",
     "build_run",
-    "check_before_building",
     "config_record",
     "default_env_factory",
-    "env_kwargs",
     "package_versions",
     "run_protocol",
     "run_summary",
@@ -106,14 +103,17 @@ def package_versions() -> dict[str, str]:
 
 @dataclass
 class Run:
-    """One run's objects; :func:`build_run` makes them, the train loop drives them."""
+    """One run's objects, built from its plan by :func:`build_run`; the train loop drives them.
 
-    config: RunConfig
+    ``loop``, ``evals``, ``context`` and ``transfer`` are the run's state; the rest is built once.
+    """
+
+    plan: RunPlan
     resolved: ResolvedRun
+    """The plan's protocol values with the built agent's pre-training steps."""
     env: HarnessEnv
     built: BuiltAgent
     buffer: ReplayBuffer
-    schedule: EvalSchedule
     evaluator: RunEvaluator
     action_rng: np.random.Generator
     loop: LoopState
@@ -123,6 +123,16 @@ class Run:
     evals: list[EvalEntry] = field(default_factory=list)
     transfer: dict[str, Any] | None = None
     """The source of a frozen representation (``--init-representation``), once loaded."""
+
+    @property
+    def config(self) -> RunConfig:
+        """The run's config (the plan's)."""
+        return self.plan.config
+
+    @property
+    def schedule(self) -> EvalSchedule:
+        """The evaluation schedule (the plan's)."""
+        return self.plan.schedule
 
     @property
     def name(self) -> str:
@@ -141,74 +151,24 @@ class Run:
         self.env.close()
 
 
-def check_before_building(config: RunConfig) -> str:
-    """Every check of ``config`` that needs no env or agent; returns the agent's obs kind.
+def build_run(plan: RunPlan, run_dir: Path, env_factory: EnvFactory | None = None) -> Run:
+    """Build a planned run's objects (:func:`~pisac_bench.harness.run_plan.plan_run`); writes no file.
 
-    Resolves the agent class (refusing an unknown one), the counts, the env settings (the task,
-    the overrides, the protocol), the protocol values with their off-protocol reasons, the video
-    points, the transfer target and, for an agent that declares its options' dataclass
-    (``config_class``, as the reference agents do), its options. Builds and writes nothing, so a
-    bad input is refused before a MuJoCo env or a renderer exists.
+    The training env, the agent (of the plan's class), the replay buffer, the evaluator and the
+    batch prefetcher. ``env_factory`` builds the training and evaluation envs (default
+    ``make_env``; tests pass fakes).
 
     Raises:
-        ValueError: what :func:`build_run` would refuse of these.
-        TypeError: the named class is not an agent.
+        ValueError: options the agent's constructor refuses, an unusable device.
+        AgentError: the agent's constructor failed, or broke the contract.
     """
-    from pisac_bench.agents.options import config_from_options
-    from pisac_bench.agents.registry import resolve_agent_class
-    from pisac_bench.wrappers import resolve_env_settings
-
-    agent_class = resolve_agent_class(config.agent)
-    obs_kind = agent_obs_kind(agent_class)
-    check_counts(config)
-    settings = resolve_env_settings(config.task, obs=obs_kind, **env_kwargs(config))  # type: ignore[arg-type]
-    resolved = resolve_run(config, obs_kind, settings.off_protocol_reasons, settings.action_repeat)
-    schedule = EvalSchedule(
-        resolved.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
-    )
-    check_video_points(config.video_env_steps, schedule)
-    check_target(config)
-    options_class = getattr(agent_class, "config_class", None)
-    if dataclasses.is_dataclass(options_class) and isinstance(options_class, type):
-        try:
-            config_from_options(options_class, frozen_agent_config(config))
-        except (TypeError, ValueError) as error:
-            raise ValueError(
-                f"agent {config.agent!r} refused its options {config.agent_config}: {error}"
-            ) from error
-    return obs_kind
-
-
-def build_run(config: RunConfig, run_dir: Path, env_factory: EnvFactory | None = None) -> Run:
-    """Build and validate a run's objects; writes no file.
-
-    :func:`check_before_building` runs first: a bad count, task, override, video point or (for
-    the reference agents) option builds no env. ``env_factory`` builds the training and evaluation
-    envs (default ``make_env``; tests pass fakes).
-
-    Raises:
-        ValueError: an unknown task or agent, bad settings or agent options, an unusable device.
-        TypeError: the named class is not an agent.
-        AgentError: the agent's constructor failed.
-    """
-    obs_kind = check_before_building(config)
     env_factory = env_factory or default_env_factory()
-    train_seed = seeding.train_env_seed(config.seed)
-    env = env_factory(config.task, obs=obs_kind, seed=train_seed, **env_kwargs(config))
+    env = env_factory(plan.config.task, obs=plan.obs_kind, seed=plan.train_env_seed, **plan.env_kwargs)
     try:
-        return _assemble(config, Path(run_dir), env, env_factory, obs_kind, train_seed)
+        return _assemble(plan, Path(run_dir), env, env_factory)
     except BaseException:
         env.close()
         raise
-
-
-def env_kwargs(config: RunConfig) -> dict[str, Any]:
-    """The env factory's keyword arguments of a run: its overrides, and a protocol variant.
-
-    The default protocol is not passed, so factories that predate variants keep working.
-    """
-    variant = {} if config.protocol == DEFAULT_PROTOCOL else {"protocol": config.protocol}
-    return {**config.env_overrides, **variant}
 
 
 def default_env_factory() -> EnvFactory:
@@ -218,57 +178,46 @@ def default_env_factory() -> EnvFactory:
     return cast(EnvFactory, make_env)
 
 
-def _assemble(
-    config: RunConfig,
-    run_dir: Path,
-    env: HarnessEnv,
-    env_factory: EnvFactory,
-    obs_kind: str,
-    train_seed: int,
-) -> Run:
+def _assemble(plan: RunPlan, run_dir: Path, env: HarnessEnv, env_factory: EnvFactory) -> Run:
+    config = plan.config
     built = build_agent(
-        config.agent,
+        plan.agent_class,
         env.observation_space,
         env.action_space,
-        seed=seeding.agent_seed(config.seed),
+        seed=plan.agent_seed,
         device=config.device,
-        agent_config=frozen_agent_config(config),
+        agent_config=dict(plan.agent_config),
+        name=config.agent,
     )
-    settings = env.settings
     asked = agent_pretrain_updates(built.agent, task_table(config.protocol).get(config.task))
-    resolved = resolve_run(
-        config, obs_kind, settings.off_protocol_reasons, settings.action_repeat, asked
-    )
-    schedule = EvalSchedule(
-        resolved.eval_every_env_steps, config.budget_env_steps, settings.action_repeat
-    )
+    resolved = plan.resolved_for(asked)
     evaluator = RunEvaluator(
-        (config.task, obs_kind, env_kwargs(config)),
+        (config.task, plan.obs_kind, dict(plan.env_kwargs)),
         env_factory,
         workers=resolved.eval_workers,
         episodes=config.eval_episodes,
         run_seed=config.seed,
-        schedule=schedule,
-        video_env_steps=check_video_points(config.video_env_steps, schedule),
+        schedule=plan.schedule,
+        video_env_steps=plan.video_env_steps,
         run_dir=run_dir,
     )
+    frame_stack = env.settings.frame_stack if plan.obs_kind == "pixels" else None
     buffer = replay_for_spaces(
         env.observation_space,
         env.action_space,
         config.replay_capacity,
-        frame_stack=settings.frame_stack if obs_kind == "pixels" else None,
-        seed=seeding.agent_seed(config.seed) + 1,
+        frame_stack=frame_stack,
+        seed=plan.agent_seed + 1,
     )
     loop = LoopState(next_checkpoint_env_steps=config.checkpoint_every_env_steps)
     return Run(
-        config=config,
+        plan=plan,
         resolved=resolved,
         env=env,
         built=built,
         buffer=buffer,
-        schedule=schedule,
         evaluator=evaluator,
-        action_rng=np.random.default_rng(train_seed + 1),
+        action_rng=np.random.default_rng(plan.train_env_seed + 1),
         loop=loop,
         prefetcher=BatchPrefetcher(buffer, built.batch_size, built.window_agent_steps, built.device),
         context=RunContext(run_protocol(resolved), loop),

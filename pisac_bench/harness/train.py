@@ -13,7 +13,8 @@ Per run (units in the names):
 6. at the episode end after a first Ctrl-C, or the last one before ``max_wall_s``: a checkpoint,
    and a stop (:mod:`pisac_bench.harness.interrupt`).
 
-Beside it: ``resume`` (the rule), ``run_setup`` (wiring), ``checkpoint``, ``records``, ``progress``.
+Beside it: ``run_plan`` (the config resolved first), ``run_setup`` (built from the plan), ``resume``
+(the rule), ``checkpoint``, ``records``, ``progress``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from pisac_bench.harness.checkpoint import (
     save_run,
     state_sha256,
 )
-from pisac_bench.harness.config import RunConfig, check_budget_trains
+from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.interrupt import RunInterrupted, StopRequest, stop_at_episode_end_on_sigint
 from pisac_bench.harness.progress import (
     PROGRESS_MODES,
@@ -49,6 +50,7 @@ from pisac_bench.harness.records import MetricWriter, RunRecord
 from pisac_bench.harness.remote_run import RunSuperseded, train_remote
 from pisac_bench.harness.resume import ResumePlan, check_same_device_type, plan_resume
 from pisac_bench.harness.run_lock import own_run_dir
+from pisac_bench.harness.run_plan import RunPlan, plan_run
 from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
 from pisac_bench.harness.storage import StorageError, check_free_space, storage_error
 from pisac_bench.harness.store import is_remote, local_path
@@ -194,7 +196,7 @@ class _Session:
         return TrainingFailed(f"{reason} (traceback in {path})")
 
 
-def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
+def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Session:
     """Resume from the checkpoint (or set an earlier try aside), then write the config.
 
     A fresh run with a source representation loads it first (refused before any file is written);
@@ -202,11 +204,11 @@ def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
     """
     lines: list[dict[str, Any]] = []
     if run.config.init_representation is not None:
-        if plan.action in ("resume", "extend"):
+        if resume.action in ("resume", "extend"):
             run.transfer = record.config().get("init_representation")
         else:
             run.transfer = load_source_representation(run.config, run.built.agent)
-    if plan.action in ("resume", "extend"):
+    if resume.action in ("resume", "extend"):
         check_same_device_type(record, run.built.device)
         run.loop = restore_run(
             record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
@@ -223,10 +225,10 @@ def _open(run: Run, record: RunRecord, plan: ResumePlan, mode: str) -> _Session:
     checked_bind(run.built.agent, run.context)
     tensorboard = record.dir / "tensorboard" if run.config.tensorboard else None
     metrics = MetricWriter(run.config.agent, run.config.metrics_every_updates, lines, tensorboard)
-    if plan.warning is not None:
+    if resume.warning is not None:
         kept = record.set_aside()
         print(
-            f"warning: {plan.warning}, and the earlier try's record is kept in {kept}", file=sys.stderr
+            f"warning: {resume.warning}, and the earlier try's record is kept in {kept}", file=sys.stderr
         )
     session = _Session(run, record, metrics, mode)
     record.dir.mkdir(parents=True, exist_ok=True)
@@ -321,6 +323,7 @@ def train(
         ValueError: invalid config (unknown task or agent, bad setting).
     """
     check_run_numerics(config.numerics, config.agent_config, config.device)
+    plan = plan_run(config, collection_only=collection_only)  # resolves and checks; builds nothing
     if is_remote(run_dir) and sink is None:
         return train_remote(config, str(run_dir), progress=progress, env_factory=env_factory)
     mode = progress_mode(progress)
@@ -328,30 +331,28 @@ def train(
     if plan_resume(record, config).action == "finished":  # read-only: no lock, no write
         return record.summary()
     with own_run_dir(record.dir):
-        plan = plan_resume(record, config)  # again, as the directory's owner
-        if plan.action == "finished":
+        resume = plan_resume(record, config)  # again, as the directory's owner
+        if resume.action == "finished":
             return record.summary()
-        return _train_owned(config, record, plan, mode, env_factory, collection_only)
+        return _train_owned(plan, record, resume, mode, env_factory)
 
 
 def _train_owned(
-    config: RunConfig,
+    plan: RunPlan,
     record: RunRecord,
-    plan: ResumePlan,
+    resume: ResumePlan,
     mode: str,
     env_factory: EnvFactory | None,
-    collection_only: bool,
 ) -> RunSummary:
     """:func:`train` once the run directory is this process's."""
+    config = plan.config
     tune_cpu_allocator()
     if config.torch_threads is not None:
         torch_threads(positive_int(config.torch_threads, "torch_threads"))
     with run_kernels(config.numerics):
-        run = build_run(config, record.dir, env_factory)
+        run = build_run(plan, record.dir, env_factory)
         try:
-            if not collection_only:
-                check_budget_trains(run.resolved)
-            session = _open(run, record, plan, mode)
+            session = _open(run, record, resume, mode)
             with stop_at_episode_end_on_sigint(session.stop, run.name):
                 stopped = _train_to_end(session)
             record.write_evals(run.evals)

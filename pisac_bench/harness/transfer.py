@@ -47,15 +47,17 @@ def frozen_agent_config(config: RunConfig) -> dict[str, Any]:
     return {**config.agent_config, "frozen_representation": True}
 
 
-def check_target(config: RunConfig) -> None:
+def check_target(config: RunConfig, agent_class: type) -> None:
     """Refuse a run whose agent cannot start from a frozen representation (before it is built).
+
+    ``agent_class`` is the class ``config.agent`` names.
 
     Raises:
         ValueError: the agent is not a Representation PI-SAC agent.
     """
     if config.init_representation is None:
         return
-    if not issubclass(resolve_agent_class(config.agent), RepresentationPISAC):
+    if not issubclass(agent_class, RepresentationPISAC):
         raise ValueError(
             f"--init-representation {config.init_representation}: agent {config.agent} cannot start "
             "from a frozen representation; use a Representation PI-SAC agent (pisac-rep-both "
