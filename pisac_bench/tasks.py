@@ -24,6 +24,7 @@ __all__ = [
     "MILESTONES_ENV_STEPS",
     "TaskSpec",
     "default_camera_id",
+    "format_task_table",
     "get_task",
     "max_episode_return",
     "protocol_hash",
@@ -242,3 +243,28 @@ def protocol_record(protocol: str) -> dict[str, str]:
     """
     record = {"version": PROTOCOL_VERSION, "hash": protocol_hash(protocol)}
     return record if protocol == DEFAULT_PROTOCOL else {**record, "name": protocol}
+
+
+def _fmt_score(score: tuple[float, float] | None) -> str:
+    from pisac_bench.stats import format_mean_std
+
+    return "-" if score is None else format_mean_std(*score)
+
+
+def format_task_table() -> str:
+    """The protocol table as Markdown."""
+    header = (
+        "| task | action repeat | collect (agent steps) | CEB pre-train (updates) | "
+        "updates / agent step | eval every (env steps) | camera | PI-SAC 100k | PI-SAC 500k |"
+    )
+    lines = [header, "|" + " --- |" * 9]
+    for spec in TASKS.values():
+        lines.append(
+            f"| {spec.name} | {spec.action_repeat} | {spec.initial_collect_agent_steps} | "
+            f"{spec.ceb_pretrain_updates} | {spec.updates_per_agent_step} | "
+            f"{spec.eval_every_env_steps} | {spec.camera_id} | "
+            f"{_fmt_score(spec.paper_pisac_100k)} | {_fmt_score(spec.paper_pisac_500k)} |"
+        )
+    lines.append("")
+    lines.append(f"protocol {PROTOCOL_VERSION}, hash {protocol_hash()}; episodes are 1000 env steps")
+    return "\n".join(lines)

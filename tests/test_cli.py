@@ -46,3 +46,22 @@ def test_a_closed_pipe_ends_quietly():
     os.close(write_end)
     assert done.returncode == 141, done.stderr
     assert b"Traceback" not in done.stderr and b"BrokenPipe" not in done.stderr
+
+
+def test_the_docstring_and_help_list_every_command_of_the_parser(capsys):
+    """The module docstring's list is held to the parser's commands, in its order, and ``--help``
+    (argparse's, from the parser) names each with its help line."""
+    import re
+
+    import pytest
+
+    import pisac_bench.cli as cli
+
+    names = cli.command_names()
+    listed = re.findall(r"^    ([a-z-]+) {2,}\S", cli.__doc__, flags=re.MULTILINE)
+    assert listed == names and len(names) == len(set(names)) >= 13
+    with pytest.raises(SystemExit) as stopped:
+        main(["--help"])
+    help_text = capsys.readouterr().out
+    assert stopped.value.code == 0 and "Exit status: 0 done" in help_text
+    assert all(re.search(rf"^    {re.escape(name)}\b", help_text, re.MULTILINE) for name in names)

@@ -16,11 +16,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from pisac_bench.harness.checkpoint import METRIC_COUNTERS
 from pisac_bench.harness.record_types import MetricLine
 
-__all__ = ["MetricTracking", "format_tracking", "metric_tracking"]
+__all__ = ["MetricTracking", "format_eval_pairs", "format_tracking", "metric_tracking"]
 
 
 @dataclass(frozen=True)
@@ -118,3 +119,23 @@ def format_tracking(rows: Sequence[MetricTracking], name_a: str, name_b: str) ->
             f"{row.max_abs_diff:.3g} | {row.relative_diff:.3g} | {r} |"
         )
     return "\n".join(out) + "\n"
+
+
+def format_eval_pairs(evals_a: list[Any], evals_b: list[Any], limit_env_steps: int | None) -> str:
+    """A Markdown table of two runs' mean returns at the evaluation points both have.
+
+    Up to ``limit_env_steps`` (all without it), in run A's order.
+
+    >>> a = [{"env_steps": 0, "mean_return": 1.0}, {"env_steps": 1000, "mean_return": 2.5}]
+    >>> print(format_eval_pairs(a, [{"env_steps": 1000, "mean_return": 3.0}], None))
+    | env steps | return A | return B |
+    | --- | --- | --- |
+    | 1000 | 2.5 | 3.0 |
+    """
+    returns_b = {e["env_steps"]: e["mean_return"] for e in evals_b}
+    lines = ["| env steps | return A | return B |", "| --- | --- | --- |"]
+    for entry in evals_a:
+        steps = entry["env_steps"]
+        if steps in returns_b and (limit_env_steps is None or steps <= limit_env_steps):
+            lines.append(f"| {steps} | {entry['mean_return']:.1f} | {returns_b[steps]:.1f} |")
+    return "\n".join(lines)

@@ -251,11 +251,12 @@ def test_storage_errors_name_the_path_and_survive_pickling():
 
 def test_the_cli_turns_a_bare_storage_oserror_into_exit_4(monkeypatch, capsys, tmp_path):
     from pisac_bench import cli
+    from pisac_bench.cli import environment
 
     def refuse(args):
         raise OSError(errno.EIO, os.strerror(errno.EIO), str(tmp_path / "x"))
 
-    monkeypatch.setattr(cli, "_cmd_tasks", refuse)
+    monkeypatch.setattr(environment, "_cmd_tasks", refuse)
     assert cli.main(["tasks"]) == 4
     err = capsys.readouterr().err
     assert "Input/output error (EIO)" in err and str(tmp_path / "x") in err

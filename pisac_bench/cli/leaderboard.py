@@ -16,7 +16,7 @@ from typing import Any
 from pisac_bench.harness.records import atomic_write_text
 from pisac_bench.tasks import PROTOCOLS
 
-__all__ = ["add_leaderboard_parser"]
+__all__ = ["add_parsers"]
 
 
 def _emit(text: str, output: str | None) -> None:
@@ -329,7 +329,7 @@ def _add_reading_commands(cmds: Any) -> None:
     p.set_defaults(func=_cmd_reference)
 
 
-def add_leaderboard_parser(sub: Any) -> None:
+def add_parsers(sub: Any) -> None:
     """Add ``leaderboard`` and its subcommands to the ``pisac-bench`` parser."""
     lb = sub.add_parser("leaderboard", help="build, validate, render and compare leaderboard files")
     cmds = lb.add_subparsers(dest="leaderboard_command", required=True)
