@@ -11,10 +11,9 @@ import pytest
 
 from pisac_bench.agents.checks import AgentError
 from pisac_bench.harness.check_agent import check_agent
-from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord
 from pisac_bench.harness.train import train as train_on
-from tests.fakes import make_fake_env
+from tests.fakes import make_fake_env, small_run_config
 
 M = "tests.agents.custom_agents"
 train = functools.partial(train_on, env_factory=make_fake_env)
@@ -22,19 +21,17 @@ COLLECT, AR, BUDGET, EVAL_EPISODES = 100, 4, 4000, 2
 
 
 def _config(**kw):
+    """:func:`small_run_config` with the context-recording agent at seed 0, 100 random agent steps,
+    the protocol's updates per agent step at batch 8."""
     base = dict(
         agent=f"{M}:ContextRecordingAgent",
-        task="cartpole-swingup",
         seed=0,
-        budget_env_steps=BUDGET,
         initial_collect_agent_steps=COLLECT,
-        eval_episodes=EVAL_EPISODES,
-        eval_workers=0,
-        checkpoint_every_env_steps=1000,
+        updates_per_agent_step=None,
         agent_config={"batch_size": 8},
+        device=None,
     )
-    base.update(kw)
-    return RunConfig(**base)
+    return small_run_config(**{**base, **kw})
 
 
 @pytest.fixture

@@ -7,28 +7,29 @@ import numpy as np
 import pytest
 
 from pisac_bench.harness.checkpoint import CheckpointError
-from pisac_bench.harness.config import RunConfig
 from pisac_bench.harness.records import RunRecord, RunRecordError
 from pisac_bench.harness.train import TrainingFailed
 from pisac_bench.harness.train import train as train_on
-from tests.fakes import make_fake_env
+from tests.fakes import make_fake_env, small_run_config
 
 M = "tests.agents.custom_agents"
 train = functools.partial(train_on, env_factory=make_fake_env)
 
 
 def _config(agent=f"{M}:CountingPretrainAgent", **kw):
+    """:func:`small_run_config` with ``agent`` at seed 0: 100 random agent steps, then the
+    protocol's 2 updates per agent step at batch 8; a checkpoint every 2000 env steps."""
     base = dict(
-        task="cartpole-swingup",
+        agent=agent,
         seed=0,
-        budget_env_steps=4000,
         initial_collect_agent_steps=100,
-        eval_episodes=2,
+        updates_per_agent_step=None,
+        eval_workers=None,
         checkpoint_every_env_steps=2000,
         agent_config={"batch_size": 8},
+        device=None,
     )
-    base.update(kw)
-    return RunConfig(agent=agent, **base)
+    return small_run_config(**{**base, **kw})
 
 
 @pytest.fixture
