@@ -124,8 +124,8 @@ class RunConfig:
     """Replay buffer slots (protocol: 100k)."""
     torch_threads: int | None = None
     """torch intra-op threads; not given: torch's default (one per core). Give each of several
-    concurrent runs on one machine its share (cores / runs): oversubscribed threads spin and were
-    measured 13x slower here."""
+    concurrent runs on one machine its share (cores / runs): oversubscribed threads spin and slow
+    every run down."""
     tensorboard: bool = False
     """Also log metrics and evaluations to run_dir/tensorboard (needs the tensorboard package)."""
     max_wall_s: float | None = None

@@ -29,10 +29,8 @@ from pisac_bench.harness.video import record_episode_video, video_path
 __all__ = ["EVAL_ACT_TORCH_THREADS", "RunEvaluator", "check_video_points"]
 
 #: torch threads the policy acts with during evaluations (restored after). An action is a batch of
-#: one, which gains nothing from more threads (2.2 ms a pixel action with 1 or 2), and torch threads
-#: that share the cores with rendering workers stall each other: with 2 threads beside 2 workers on
-#: 2 cores a pixel evaluation was no faster than sequential (0.98-1.04x; 1.31-1.55x with 1 thread).
-#: It also makes an evaluation of given weights independent of ``torch_threads`` (a pixel action's
+#: one, which gains nothing from more threads, and torch threads that share the cores with rendering
+#: workers stall each other (measured in benchmarks/README.md, "Harness": the evaluation). It also makes an evaluation of given weights independent of ``torch_threads`` (a pixel action's
 #: last bits depend on the thread count; the trained weights still do).
 EVAL_ACT_TORCH_THREADS = 1
 
