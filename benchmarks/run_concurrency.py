@@ -54,7 +54,7 @@ def _fastest_options() -> dict[str, bool]:
 
 
 def _run_config(args: argparse.Namespace, seed: int, threads: int, agent_steps: int):
-    from pisac_bench.harness.config import RunConfig
+    from pisac_bench.harness.run.config import RunConfig
 
     return RunConfig(
         agent=args.agent,
@@ -81,7 +81,7 @@ def _action_repeat(task: str) -> int:
 
 def _train_worker(args: argparse.Namespace) -> None:
     """One run: warm up, wait for ``--go`` to exist, time the extension, write its rate."""
-    from pisac_bench.harness.train import train
+    from pisac_bench.harness.run.train import train
 
     run_dir = Path(args.run_dir)
     train(_run_config(args, args.seed, args.threads, WARMUP_AGENT_STEPS), run_dir, progress=False)

@@ -7,7 +7,7 @@ loopback, through s3fs as a run uses it)::
 
 For each size, a checkpoint directory as the harness writes it (``state.pt`` of 40 MB, the size of
 a PI-SAC agent's weights and Adam moments; ``frames.npy`` of random frames; ``manifest.json``) is
-pushed and committed by :class:`pisac_bench.harness.remote_run.RemoteSink` three times; the median
+pushed and committed by :class:`pisac_bench.harness.run.remote_run.RemoteSink` three times; the median
 is printed beside the share of the time between two checkpoints (10k env steps: 2500 training
 agent steps at the 1 agent step/s of the CPU pixel runs, about 2500 s) that it takes.
 """
@@ -45,8 +45,8 @@ def main() -> None:
     )
     import fsspec
 
-    from pisac_bench.harness.remote_run import RemoteSink
-    from pisac_bench.harness.store import RemoteStore
+    from pisac_bench.harness.records.store import RemoteStore
+    from pisac_bench.harness.run.remote_run import RemoteSink
 
     fsspec.filesystem("s3").mkdir("bench")
     rng = np.random.default_rng(0)

@@ -21,10 +21,10 @@ import pytest
 from pisac_bench.agents import make_agent
 from pisac_bench.agents.checks import checked_act
 from pisac_bench.agents.device import torch_threads_while
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.evaluation import EvalWorkerPool, evaluate_sequential
-from pisac_bench.harness.run_evals import EVAL_ACT_TORCH_THREADS
-from pisac_bench.harness.train import train
+from pisac_bench.harness.evaluation.episodes import EvalWorkerPool, evaluate_sequential
+from pisac_bench.harness.evaluation.run_evals import EVAL_ACT_TORCH_THREADS
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 from pisac_bench.wrappers import make_env
 
 TASK = "cartpole-swingup"

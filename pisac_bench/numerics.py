@@ -42,7 +42,7 @@ of one's own that calls ``torch.sqrt`` (or ``Tensor.sqrt``) is not portable;
 
 The environment settings must be in force before torch (and MKL, numpy, Mesa) load: the
 command line sets them and restarts itself once (:func:`restart_with_settings`), saying so on
-stderr; a program that calls :func:`pisac_bench.harness.train.train` itself sets them before it
+stderr; a program that calls :func:`pisac_bench.harness.run.train.train` itself sets them before it
 imports torch (``pisac-bench numerics`` prints them as shell exports: ``eval "$(pisac-bench numerics)"``), and a run
 whose settings are not in force is refused (:func:`check_in_force`). Portable mode needs fp32 and
 eager kernels: ``bf16=true`` (AMX and AVX512-BF16 round differently) and ``compile_encoder=true``

@@ -21,8 +21,8 @@ from pathlib import Path
 import torch
 
 from pisac_bench.agents.sac import PixelSAC
-from pisac_bench.harness.agent_setup import build_agent
-from pisac_bench.harness.checkpoint import CheckpointError, load_checkpoint
+from pisac_bench.harness.run.agent_setup import build_agent
+from pisac_bench.harness.run.checkpoint import CheckpointError, load_checkpoint
 from pisac_bench.replay import replay_for_spaces
 from pisac_bench.wrappers import make_env
 

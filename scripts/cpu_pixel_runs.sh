@@ -66,8 +66,8 @@ print(bf16_emulation(torch.device("cpu")) or "")')
 fi
 "$python" - "$root/$name/$task/seed_0" "$agent" "${options[@]}" <<'PY'
 import sys
-from pisac_bench.harness.checkpoint import has_checkpoint
-from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.run.checkpoint import has_checkpoint
+from pisac_bench.harness.records.run_record import RunRecord
 
 run_dir, agent, options = sys.argv[1], sys.argv[2], sys.argv[3:]
 wanted = {k: v == "true" for k, v in (o.split("=") for o in options)}

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.run.config import RunConfig
 from pisac_bench.replay import ReplayBuffer
 from pisac_bench.wrappers import resolve_env_settings
 

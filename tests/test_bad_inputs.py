@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.checkpoint import save_checkpoint
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.train import train
+from pisac_bench.harness.run.checkpoint import save_checkpoint
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 from tests.fakes import make_fake_env
 
 AGENT = "tests.agents.custom_agents:RandomStateAgent"

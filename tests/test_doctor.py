@@ -39,8 +39,8 @@ def test_the_renderer_is_named_and_a_software_one_is_flagged_on_a_gpu_machine():
 
 
 def test_run_records_say_where_the_work_ran(tmp_path):
-    from pisac_bench.harness.config import RunConfig
-    from pisac_bench.harness.train import train
+    from pisac_bench.harness.run.config import RunConfig
+    from pisac_bench.harness.run.train import train
 
     config = RunConfig(
         agent="tests.agents.custom_agents:RandomStateAgent", task="cartpole-swingup",

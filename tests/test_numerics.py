@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from pisac_bench.cli import main
-from pisac_bench.harness.train import train
+from pisac_bench.harness.run.train import train
 from pisac_bench.numerics import (
     PORTABLE_SETTINGS,
     NumericsError,

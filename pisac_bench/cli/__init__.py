@@ -41,9 +41,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from pisac_bench.errors import AgentError
-from pisac_bench.harness.interrupt import RunInterrupted
-from pisac_bench.harness.remote_run import RunSuperseded
-from pisac_bench.harness.store import is_remote
+from pisac_bench.harness.records.store import is_remote
+from pisac_bench.harness.run.interrupt import RunInterrupted
+from pisac_bench.harness.run.remote_run import RunSuperseded
 
 __all__ = ["build_parser", "command_names", "main"]
 
@@ -92,8 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
-    from pisac_bench.harness.run_lock import RunDirBusy
-    from pisac_bench.harness.storage import StorageError, storage_error
+    from pisac_bench.harness.records.run_lock import RunDirBusy
+    from pisac_bench.harness.records.storage import StorageError, storage_error
     from pisac_bench.numerics import NumericsError, restart_with_settings
 
     mode = _numerics_of(args)

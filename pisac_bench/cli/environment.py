@@ -50,8 +50,8 @@ def _cmd_agents(args: argparse.Namespace) -> int:
 
 def _cmd_check_agent(args: argparse.Namespace) -> int:
     from pisac_bench.agents.device import torch_threads
-    from pisac_bench.harness.check_agent import check_agent
-    from pisac_bench.harness.run_options import key_values
+    from pisac_bench.harness.run.check_agent import check_agent
+    from pisac_bench.harness.run.options import key_values
     from pisac_bench.validation import positive_int
 
     if args.torch_threads is not None:

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.records import atomic_write_text
+from pisac_bench.harness.records.run_record import atomic_write_text
 from pisac_bench.tasks import PROTOCOLS
 
 __all__ = ["add_parsers"]
@@ -29,13 +29,13 @@ def _emit(text: str, output: str | None) -> None:
 
 
 def _budget(text: str) -> int:
-    from pisac_bench.harness.config import parse_env_steps
+    from pisac_bench.harness.run.config import parse_env_steps
 
     return parse_env_steps(text)
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from pisac_bench.harness.remote_run import local_view
+    from pisac_bench.harness.run.remote_run import local_view
     from pisac_bench.leaderboards.build import (
         empty_leaderboard,
         file_protocol,

@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from pisac_bench.harness.remote_run import local_view
+from pisac_bench.harness.run.remote_run import local_view
 
 __all__ = ["add_parsers"]
 
@@ -30,7 +30,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     if args.random_episodes < 0:
         raise ValueError(f"--random-episodes must be 0 (off) or more, got {args.random_episodes}")
-    from pisac_bench.harness.report_files import write_report
+    from pisac_bench.harness.report.files import write_report
 
     write_report(
         args.runs,
@@ -43,8 +43,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from pisac_bench.harness.config import parse_env_steps
-    from pisac_bench.harness.verify import format_verification, verify_run
+    from pisac_bench.harness.report.verify import format_verification, verify_run
+    from pisac_bench.harness.run.config import parse_env_steps
 
     env_steps = parse_env_steps(args.env_steps) if args.env_steps is not None else None
     with local_view(args.run_dir) as run_dir:  # a store's record: its files, pulled
@@ -55,15 +55,15 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    from pisac_bench.harness.records import RunRecord
+    from pisac_bench.harness.records.run_record import RunRecord
 
     with local_view(args.run_a) as run_a, local_view(args.run_b) as run_b:
         return _track(args, RunRecord(run_a), RunRecord(run_b))
 
 
 def _track(args: argparse.Namespace, *records: Any) -> int:
-    from pisac_bench.harness.config import parse_env_steps
-    from pisac_bench.harness.tracking import format_eval_pairs, format_tracking, metric_tracking
+    from pisac_bench.harness.report.tracking import format_eval_pairs, format_tracking, metric_tracking
+    from pisac_bench.harness.run.config import parse_env_steps
 
     for record in records:
         if not record.exists():

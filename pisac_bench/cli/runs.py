@@ -10,9 +10,9 @@ __all__ = ["add_parsers"]
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from pisac_bench.harness.run_options import run_config_from_args
-    from pisac_bench.harness.sweep import default_run_dir
-    from pisac_bench.harness.train import TrainingFailed, train
+    from pisac_bench.harness.run.options import run_config_from_args
+    from pisac_bench.harness.run.sweep import default_run_dir
+    from pisac_bench.harness.run.train import TrainingFailed, train
 
     config = run_config_from_args(args, args.agent, args.task, args.seed)
     run_dir = args.run_dir or default_run_dir(args.root, args.agent, args.task, args.seed)
@@ -34,10 +34,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from pisac_bench.harness.report_files import write_report
-    from pisac_bench.harness.run_options import run_config_from_args
-    from pisac_bench.harness.store import join_root
-    from pisac_bench.harness.sweep import plan_sweep, run_sweep
+    from pisac_bench.harness.records.store import join_root
+    from pisac_bench.harness.report.files import write_report
+    from pisac_bench.harness.run.options import run_config_from_args
+    from pisac_bench.harness.run.sweep import plan_sweep, run_sweep
 
     template = run_config_from_args(args, args.agents[0], args.tasks[0], args.seeds[0])
     plan = plan_sweep(args.agents, args.tasks, args.seeds, template, args.root)
@@ -78,7 +78,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
-    from pisac_bench.harness.run_options import add_run_options
+    from pisac_bench.harness.run.options import add_run_options
 
     p.add_argument("--root", default="runs", help="directory of run records (default: runs)")
     add_run_options(p)

@@ -12,10 +12,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.record_types import ConfigRecord, RunSummary
-from pisac_bench.harness.records import RunRecord, atomic_write_text
-from pisac_bench.harness.report import find_runs
-from pisac_bench.harness.storage import file_sha256
+from pisac_bench.harness.records.run_record import RunRecord, atomic_write_text, find_runs
+from pisac_bench.harness.records.storage import file_sha256
+from pisac_bench.harness.records.types import ConfigRecord, RunSummary
 from pisac_bench.leaderboards.validate import (
     SCHEMA_VERSION,
     LeaderboardInvalid,

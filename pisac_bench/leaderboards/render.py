@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pisac_bench.harness.storage import atomic_write_text, save_figure, writing
+from pisac_bench.harness.records.storage import atomic_write_text, save_figure, writing
 from pisac_bench.leaderboards.aggregate import (
     METRICS,
     agent_label,
@@ -332,7 +332,8 @@ def render_html(
     for budget in MILESTONES_ENV_STEPS:
         pngs += _plot_aggregates(data, budget, aggregate_tasks, assets, reps)
     if run_paths:
-        from pisac_bench.harness.report import load_runs, plot_learning_curves
+        from pisac_bench.harness.report.curves import plot_learning_curves
+        from pisac_bench.harness.report.runs import load_runs
 
         pngs += plot_learning_curves(load_runs(run_paths), assets)
     sections = []

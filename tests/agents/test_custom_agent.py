@@ -8,7 +8,7 @@ import pytest
 
 from pisac_bench.agents import AgentError, resolve_agent_class
 from pisac_bench.cli import main
-from pisac_bench.harness.check_agent import check_agent
+from pisac_bench.harness.run.check_agent import check_agent
 from tests.fakes import make_fake_env
 
 M = "tests.agents.custom_agents"
@@ -131,8 +131,8 @@ def test_the_stable_baselines3_example_trains_and_resumes_exactly(tmp_path, monk
     """docs/examples/sb3_sac_agent.py: passes check-agent, trains, and a run stopped at its
     wall-time limit and resumed gives the uninterrupted run's evaluations (its state_dict is whole)."""
     pytest.importorskip("stable_baselines3", reason="the SB3 example needs stable-baselines3")
-    from pisac_bench.harness.config import RunConfig
-    from pisac_bench.harness.train import train
+    from pisac_bench.harness.run.config import RunConfig
+    from pisac_bench.harness.run.train import train
 
     monkeypatch.syspath_prepend(str(ROOT / "docs" / "examples"))
     agent = "sb3_sac_agent:SB3SACAgent"

@@ -24,7 +24,7 @@ from pisac_bench.agents.device_audit import (
 )
 from pisac_bench.agents.registry import make_agent
 from pisac_bench.cli import main
-from pisac_bench.harness.check_agent import check_agent
+from pisac_bench.harness.run.check_agent import check_agent
 from pisac_bench.replay import ReplayBuffer
 from tests.agents import custom_agents
 from tests.fakes import make_fake_env, random_pixel_batch

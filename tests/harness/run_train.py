@@ -8,8 +8,8 @@ With ``fake``, the envs are those of tests/fakes.py.
 import json
 import sys
 
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.train import train
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 
 if __name__ == "__main__":
     config = RunConfig(**json.loads(sys.argv[1]))

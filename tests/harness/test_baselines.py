@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pisac_bench.harness.baselines import random_policy_returns
+from pisac_bench.harness.evaluation.baselines import random_policy_returns
 from pisac_bench.seeding import eval_episode_seed
 from pisac_bench.tasks import TASKS
 from tests.oracle import load_raw

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.records import RunRecord, RunRecordError
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
+from pisac_bench.harness.run.train import train
 from pisac_bench.leaderboards.build import measured_entries, record_hashes
 from tests.fakes import make_fake_env, small_run_config
 

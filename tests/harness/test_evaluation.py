@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from pisac_bench.agents import make_agent
-from pisac_bench.harness.evaluation import (
+from pisac_bench.harness.evaluation.episodes import (
     EvalWorkerPool,
     evaluate_sequential,
     make_eval_env,
@@ -79,9 +79,9 @@ def test_state_parallel_equals_sequential():
 def test_evaluations_act_with_one_torch_thread(workers, tmp_path):
     """A run with 2 torch threads explores with 2 and evaluates with 1 (sequential or with workers),
     then gets its 2 back."""
-    from pisac_bench.harness.config import RunConfig
-    from pisac_bench.harness.run_evals import EVAL_ACT_TORCH_THREADS
-    from pisac_bench.harness.train import train
+    from pisac_bench.harness.evaluation.run_evals import EVAL_ACT_TORCH_THREADS
+    from pisac_bench.harness.run.config import RunConfig
+    from pisac_bench.harness.run.train import train
     from tests.agents.custom_agents import ThreadCountingAgent
 
     ThreadCountingAgent.seen.clear()

@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.evaluation import EvalWorkerPool
-from pisac_bench.harness.interrupt import RunInterrupted
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.train import train
-from pisac_bench.harness.verify import verify_run
+from pisac_bench.harness.evaluation.episodes import EvalWorkerPool
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.report.verify import verify_run
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.interrupt import RunInterrupted
+from pisac_bench.harness.run.train import train
 from tests.fakes import FakeEnv, make_fake_env
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -6,11 +6,11 @@ import json
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.metric_plots import metric_curve, plot_training_metrics
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.report import load_runs
-from pisac_bench.harness.train import train as train_on
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.report.metric_plots import metric_curve, plot_training_metrics
+from pisac_bench.harness.report.runs import load_runs
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train as train_on
 from tests.fakes import make_fake_env
 
 train = functools.partial(train_on, env_factory=make_fake_env)

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord, RunRecordError
-from pisac_bench.harness.report import load_runs
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
+from pisac_bench.harness.report.runs import load_runs
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 from pisac_bench.leaderboards.build import empty_leaderboard, measured_entries, merge_entries
 from pisac_bench.leaderboards.validate import validate_data
 from pisac_bench.own_loop import OwnLoopRun

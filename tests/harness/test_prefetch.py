@@ -3,10 +3,10 @@
 import numpy as np
 import torch
 
-from pisac_bench.harness import prefetch
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.prefetch import BatchPrefetcher
-from pisac_bench.harness.train import train
+from pisac_bench.harness.run import prefetch
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.prefetch import BatchPrefetcher
+from pisac_bench.harness.run.train import train
 from pisac_bench.replay import ReplayBuffer
 from tests.fakes import make_fake_env
 

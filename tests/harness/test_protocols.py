@@ -5,8 +5,8 @@ import json
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.config import RunConfig, resolve_run
-from pisac_bench.harness.train import train
+from pisac_bench.harness.run.config import RunConfig, resolve_run
+from pisac_bench.harness.run.train import train
 from pisac_bench.tasks import protocol_hash
 from tests.fakes import make_fake_env, short_representation_run
 
@@ -133,8 +133,10 @@ def test_an_unknown_protocol_is_refused(tmp_path, capsys):
 
 
 def test_the_report_names_the_variant_and_its_baselines(tmp_path):
-    from pisac_bench.harness.baselines import random_policy_returns
-    from pisac_bench.harness.report import format_report, load_runs, plot_learning_curves
+    from pisac_bench.harness.evaluation.baselines import random_policy_returns
+    from pisac_bench.harness.report.curves import plot_learning_curves
+    from pisac_bench.harness.report.runs import load_runs
+    from pisac_bench.harness.report.tables import format_report
 
     config = RunConfig(
         AGENT,

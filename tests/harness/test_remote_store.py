@@ -18,15 +18,15 @@ pytest.importorskip("s3fs")
 pytest.importorskip("moto.server")
 
 from pisac_bench.cli import main  # noqa: E402
-from pisac_bench.harness.records import RunRecord  # noqa: E402
-from pisac_bench.harness.remote_run import (  # noqa: E402
+from pisac_bench.harness.records.run_record import RunRecord  # noqa: E402
+from pisac_bench.harness.records.store import RemoteStore  # noqa: E402
+from pisac_bench.harness.run.remote_run import (  # noqa: E402
     RemoteSink,
     RunSuperseded,
     pull_record,
     staging_dir,
 )
-from pisac_bench.harness.store import RemoteStore  # noqa: E402
-from pisac_bench.harness.train import train  # noqa: E402
+from pisac_bench.harness.run.train import train  # noqa: E402
 from tests.fakes import make_fake_env, small_run_config  # noqa: E402
 from tests.s3_endpoint import s3_endpoint as s3_endpoint_env  # noqa: E402
 

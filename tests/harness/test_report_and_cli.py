@@ -11,15 +11,11 @@ import numpy as np
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.baselines import random_policy_returns
-from pisac_bench.harness.report import (
-    ReferenceScore,
-    format_report,
-    learning_curve_figure,
-    load_runs,
-    milestone_rows,
-    plot_learning_curves,
-)
+from pisac_bench.harness.evaluation.baselines import random_policy_returns
+from pisac_bench.harness.report.curves import learning_curve_figure, plot_learning_curves
+from pisac_bench.harness.report.references import ReferenceScore
+from pisac_bench.harness.report.runs import load_runs
+from pisac_bench.harness.report.tables import format_report, milestone_rows
 
 ROOT = Path(__file__).resolve().parents[2]
 AGENT = "tests.agents.custom_agents:RandomStateAgent"

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 from tests.fakes import make_fake_env, small_run_config
 
 ROOT = Path(__file__).resolve().parents[2]

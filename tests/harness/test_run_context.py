@@ -10,9 +10,9 @@ import functools
 import pytest
 
 from pisac_bench.agents.checks import AgentError
-from pisac_bench.harness.check_agent import check_agent
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.train import train as train_on
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.run.check_agent import check_agent
+from pisac_bench.harness.run.train import train as train_on
 from tests.fakes import make_fake_env, small_run_config
 
 M = "tests.agents.custom_agents"
@@ -37,7 +37,7 @@ def _config(**kw):
 @pytest.fixture
 def seen(monkeypatch):
     """The run's agents (one per invocation), as each run closes."""
-    from pisac_bench.harness.run_setup import Run
+    from pisac_bench.harness.run.setup import Run
 
     agents = []
     original_close = Run.close

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from pisac_bench.harness import run_lock
-from pisac_bench.harness.run_lock import LOCK_NAME, RunDirBusy, lock_owner, own_run_dir
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records import run_lock
+from pisac_bench.harness.records.run_lock import LOCK_NAME, RunDirBusy, lock_owner, own_run_dir
+from pisac_bench.harness.run.train import train
 from tests.fakes import make_fake_env, small_run_config
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -6,10 +6,10 @@ import pytest
 
 from pisac_bench import seeding
 from pisac_bench.agents import registry
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.run_plan import plan_run
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.plan import plan_run
+from pisac_bench.harness.run.train import train
 from pisac_bench.tasks import TASKS, WRAPPER_SETTINGS
 from tests.fakes import make_fake_env
 

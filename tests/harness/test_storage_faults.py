@@ -18,11 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from pisac_bench.harness import storage
-from pisac_bench.harness.checkpoint import has_checkpoint, load_checkpoint
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.storage import StorageError, check_free_space, storage_error
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records import storage
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.records.storage import StorageError, check_free_space, storage_error
+from pisac_bench.harness.run.checkpoint import has_checkpoint, load_checkpoint
+from pisac_bench.harness.run.train import train
 from tests.fakes import make_fake_env, small_run_config
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -227,10 +227,10 @@ def test_a_refused_checkpoint_write_keeps_the_previous_checkpoint(tmp_path, monk
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real_save(path, *args, **kwargs)
 
-    monkeypatch.setattr("pisac_bench.harness.checkpoint.np.save", save)
+    monkeypatch.setattr("pisac_bench.harness.run.checkpoint.np.save", save)
     with pytest.raises(StorageError, match="writing the checkpoint .*checkpoint.tmp"):
         train(config, run_dir, progress=False, env_factory=make_fake_env)
-    monkeypatch.setattr("pisac_bench.harness.checkpoint.np.save", real_save)
+    monkeypatch.setattr("pisac_bench.harness.run.checkpoint.np.save", real_save)
     assert not (run_dir / "checkpoint.tmp").exists()
     state, _ = load_checkpoint(run_dir / "checkpoint")
     assert state["loop"]["env_steps"] == 1000
@@ -263,7 +263,7 @@ def test_the_cli_turns_a_bare_storage_oserror_into_exit_4(monkeypatch, capsys, t
 
 
 def test_a_system_clock_that_jumps_moves_no_wall_time_limit(monkeypatch):
-    from pisac_bench.harness.progress import RunClock
+    from pisac_bench.harness.run.progress import RunClock
 
     clock = RunClock(limit_s=600.0)
     real_time = time.time

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.sweep import default_run_dir, plan_sweep
-from pisac_bench.harness.sweep import run_sweep as run_sweep_on
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.sweep import default_run_dir, plan_sweep
+from pisac_bench.harness.run.sweep import run_sweep as run_sweep_on
 from tests.fakes import make_fake_env
 
 run_sweep = functools.partial(run_sweep_on, env_factory=make_fake_env)

@@ -29,9 +29,9 @@ ray = pytest.importorskip("ray")
 pytest.importorskip("s3fs")
 pytest.importorskip("moto.server")
 
-from pisac_bench.harness.store import RemoteStore  # noqa: E402
-from pisac_bench.harness.sweep import run_sweep  # noqa: E402
-from pisac_bench.harness.train import train  # noqa: E402
+from pisac_bench.harness.records.store import RemoteStore  # noqa: E402
+from pisac_bench.harness.run.sweep import run_sweep  # noqa: E402
+from pisac_bench.harness.run.train import train  # noqa: E402
 from tests.fakes import make_fake_env, small_run_config  # noqa: E402
 from tests.s3_endpoint import s3_endpoint  # noqa: E402
 

@@ -5,9 +5,9 @@ import math
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.tracking import metric_tracking
-from pisac_bench.harness.train import train
+from pisac_bench.harness.report.tracking import metric_tracking
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 from tests.fakes import make_fake_env
 
 

@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from pisac_bench.harness.checkpoint import CheckpointError
-from pisac_bench.harness.records import RunRecord, RunRecordError
-from pisac_bench.harness.train import TrainingFailed
-from pisac_bench.harness.train import train as train_on
+from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
+from pisac_bench.harness.run.checkpoint import CheckpointError
+from pisac_bench.harness.run.train import TrainingFailed
+from pisac_bench.harness.run.train import train as train_on
 from tests.fakes import make_fake_env, small_run_config
 
 M = "tests.agents.custom_agents"
@@ -35,7 +35,7 @@ def _config(agent=f"{M}:CountingPretrainAgent", **kw):
 @pytest.fixture
 def seen(monkeypatch):
     """Holds the run's agent (key "agent") once the run closes."""
-    from pisac_bench.harness.run_setup import Run
+    from pisac_bench.harness.run.setup import Run
 
     holder = {}
     original_close = Run.close
@@ -197,7 +197,7 @@ def test_resuming_with_another_thread_count_warns(tmp_path, capsys, restore_torc
 def test_a_finished_run_without_its_checkpoint_is_extended_from_scratch(tmp_path, capsys):
     import shutil
 
-    from pisac_bench.harness.report import find_runs
+    from pisac_bench.harness.records.run_record import find_runs
 
     run_dir = tmp_path / "run"
     train(_config(budget_env_steps=2000), run_dir)
@@ -301,7 +301,7 @@ def test_wall_time_limit_stops_checkpointed_and_the_rerun_continues(tmp_path):
 def test_a_run_without_its_checkpoint_starts_over_and_keeps_the_earlier_record(tmp_path, capsys):
     import shutil
 
-    from pisac_bench.harness.report import find_runs
+    from pisac_bench.harness.records.run_record import find_runs
 
     run_dir = tmp_path / "run"
     stopped = train(_config(max_wall_s=1e-3), run_dir)

@@ -15,8 +15,8 @@ import torch
 
 from pisac_bench.agents import make_agent
 from pisac_bench.cli import main
-from pisac_bench.harness.checkpoint import load_checkpoint, save_checkpoint, state_sha256
-from pisac_bench.harness.train import train
+from pisac_bench.harness.run.checkpoint import load_checkpoint, save_checkpoint, state_sha256
+from pisac_bench.harness.run.train import train
 from tests.fakes import make_fake_env, short_representation_run
 
 FROZEN = ["encoder", "target_encoder", "forward_head", "critic_forward_head", "target_critic_head"]
@@ -214,7 +214,8 @@ def test_leaderboard_entries_of_transfer_runs_name_the_source(source, target, tm
 
 
 def test_the_report_keeps_a_transfer_run_apart_from_its_agents_other_runs(source, target):
-    from pisac_bench.harness.report import load_runs, milestone_rows
+    from pisac_bench.harness.report.runs import load_runs
+    from pisac_bench.harness.report.tables import milestone_rows
 
     runs = load_runs([source, target])
     labels = sorted(r.agent for r in runs)

@@ -6,9 +6,9 @@ import json
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.train import train
-from pisac_bench.harness.verify import verify_run
+from pisac_bench.harness.report.verify import verify_run
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 from tests.fakes import make_fake_env
 
 CONFIG = RunConfig(
@@ -103,7 +103,7 @@ def test_on_the_fake_env_and_bad_input(tmp_path, capsys):
 
 def test_a_rerun_that_differs_gets_the_closeness_verdict_beside_the_bitwise_one():
     """Hand-computed: episode relative differences, the record's spread, and the verdict."""
-    from pisac_bench.harness.verify import Verification, evaluation_closeness, format_verification
+    from pisac_bench.harness.report.verify import Verification, evaluation_closeness, format_verification
 
     recorded = [
         {"env_steps": 0, "returns": [2.0, 2.0], "mean_return": 2.0},

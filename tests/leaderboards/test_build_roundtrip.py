@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.sweep import plan_sweep, run_sweep
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.sweep import plan_sweep, run_sweep
+from pisac_bench.harness.run.train import train
 from pisac_bench.leaderboards.build import BuildRefused, measured_entries
 from pisac_bench.leaderboards.validate import load_leaderboard
 from tests.fakes import make_fake_env

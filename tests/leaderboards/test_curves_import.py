@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from pisac_bench.cli import main
-from pisac_bench.harness.records import RunRecord, RunRecordError
-from pisac_bench.harness.report import load_runs
+from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
+from pisac_bench.harness.report.runs import load_runs
 from pisac_bench.leaderboards.aggregate import agent_label
 from pisac_bench.leaderboards.build import empty_leaderboard, measured_entries, merge_entries
 from pisac_bench.leaderboards.curves import (

@@ -18,7 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from pisac_bench.harness.config import RunConfig
+from pisac_bench.harness.run.config import RunConfig
 from pisac_bench.numerics import settings_for
 
 QEMU = shutil.which("qemu-x86_64")
@@ -28,8 +28,8 @@ EMULATED_CPUS = ("Haswell", "EPYC-Milan")
 
 _TRAIN = (
     "import json, sys\n"
-    "from pisac_bench.harness.config import RunConfig\n"
-    "from pisac_bench.harness.train import train\n"
+    "from pisac_bench.harness.run.config import RunConfig\n"
+    "from pisac_bench.harness.run.train import train\n"
     "train(RunConfig(**json.loads(sys.argv[1])), sys.argv[2], progress=False)\n"
 )
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.run.config import RunConfig
 from tests.repro.portable import (
     EMULATED_CPUS,
     QEMU,
@@ -68,7 +68,7 @@ _AGENT_MATH = (
     "import hashlib, numpy as np, torch\n"
     "from gymnasium import spaces\n"
     "from pisac_bench.agents import make_agent\n"
-    "from pisac_bench.harness.checkpoint import state_sha256\n"
+    "from pisac_bench.harness.run.checkpoint import state_sha256\n"
     "from pisac_bench.numerics import check_in_force, run_kernels\n"
     "from pisac_bench.replay import ReplayBuffer\n"
     "check_in_force('portable')\n"

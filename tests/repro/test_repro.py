@@ -33,9 +33,9 @@ import pytest
 import torch
 
 from pisac_bench.agents.device import bf16_emulation
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.train import train
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.train import train
 from pisac_bench.tasks import PROTOCOL_VERSION, protocol_hash
 from tests.repro.portable import train_portable
 
@@ -198,7 +198,7 @@ COMMITTED = Path(__file__).resolve().parents[2] / "results/state-sac/state-sac/c
 def test_a_committed_100k_record_is_reproduced_on_its_first_8000_env_steps():
     """``pisac-bench verify`` on a leaderboard record: a simulator or torch release that moves the
     numbers fails here, naming the versions that differ from the record's."""
-    from pisac_bench.harness.verify import format_verification, verify_run
+    from pisac_bench.harness.report.verify import format_verification, verify_run
 
     result = verify_run(COMMITTED, 8000)
     report = format_verification(result)

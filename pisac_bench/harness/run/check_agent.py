@@ -1,7 +1,7 @@
 """``check-agent``: a short drive of any agent through the contract, before a long run.
 
 It builds the env the agent asks for (``obs_kind``) and the agent through the same seam as ``train``
-(:func:`~pisac_bench.harness.agent_setup.build_agent`: the same constructor arguments, the agent's
+(:func:`~pisac_bench.harness.run.agent_setup.build_agent`: the same constructor arguments, the agent's
 own ``batch_size`` and ``window_agent_steps``), collects random steps into a replay buffer, then
 alternates ``act`` and ``update`` for a few agent steps with every action and metric checked,
 takes one deterministic action, and round-trips ``state_dict``. An agent with
@@ -28,15 +28,15 @@ from pisac_bench.agents.checks import (
 from pisac_bench.agents.context import RunContext
 from pisac_bench.agents.device_audit import DeviceAudit, DeviceFinding
 from pisac_bench.agents.registry import resolve_agent_class
-from pisac_bench.harness.agent_setup import (
+from pisac_bench.harness.run.agent_setup import (
     BuiltAgent,
     agent_obs_kind,
     agent_pretrain_updates,
     build_agent,
 )
-from pisac_bench.harness.checkpoint import LoopState
-from pisac_bench.harness.config import RunConfig, resolve_run
-from pisac_bench.harness.run_setup import EnvFactory, default_env_factory, run_protocol
+from pisac_bench.harness.run.checkpoint import LoopState
+from pisac_bench.harness.run.config import RunConfig, resolve_run
+from pisac_bench.harness.run.setup import EnvFactory, default_env_factory, run_protocol
 from pisac_bench.replay import replay_for_spaces
 from pisac_bench.tasks import TASKS
 

@@ -1,4 +1,4 @@
-"""The one seam between the harness and an agent: build it, and read what the contract says of it.
+"""Where the harness builds an agent and reads what the contract says of it.
 
 ``train`` and ``check-agent`` both build agents here, so an agent that passes ``check-agent`` is
 called exactly as a run calls it: ``AgentClass(observation_space, action_space, *, seed=...,

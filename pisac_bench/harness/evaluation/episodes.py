@@ -3,7 +3,7 @@
 Episodes run sequentially in this process, or in parallel in worker processes that each hold one
 environment (started with ``forkserver`` or ``spawn``, never ``fork``: dm_control rendering under EGL
 or OSMesa hangs in forked children). The agent stays in this process (and acts with one torch
-thread, :data:`~pisac_bench.harness.run_evals.EVAL_ACT_TORCH_THREADS`); workers only step and render,
+thread, :data:`~pisac_bench.harness.evaluation.run_evals.EVAL_ACT_TORCH_THREADS`); workers only step and render,
 so several frames render at once. Each episode's seed fixes its initial state and the
 policy is deterministic, so parallel and sequential evaluation give the same returns.
 

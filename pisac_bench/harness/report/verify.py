@@ -19,11 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from pisac_bench.doctor import cpu_label
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.interrupt import sigint_stops_at_once
-from pisac_bench.harness.record_types import EvalEntry
-from pisac_bench.harness.records import RunRecord, RunRecordError
-from pisac_bench.harness.run_setup import EnvFactory, package_versions
+from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
+from pisac_bench.harness.records.types import EvalEntry
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.interrupt import sigint_stops_at_once
+from pisac_bench.harness.run.setup import EnvFactory, package_versions
 from pisac_bench.numerics import numerics_differences
 
 __all__ = [
@@ -191,7 +191,7 @@ def verify_run(
     env_factory: EnvFactory | None = None,
 ) -> Verification:
     """Re-run the record in ``run_dir`` to ``env_steps`` and compare (see the module docstring)."""
-    from pisac_bench.harness.train import train
+    from pisac_bench.harness.run.train import train
 
     record = RunRecord(run_dir)
     config = verification_config(record, env_steps)

@@ -14,9 +14,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.report import RunData
-from pisac_bench.harness.storage import save_figure, writing
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.records.storage import save_figure, writing
+from pisac_bench.harness.report.runs import RunData
 
 __all__ = ["PLOTTED_METRICS", "metric_curve", "plot_training_metrics"]
 

@@ -5,7 +5,7 @@
 the evaluation schedule, the video points, the transfer target and (for an agent that declares its
 options' dataclass) the agent's options, and it builds and writes nothing. So a bad input is
 refused before a MuJoCo env, a renderer or a run directory exists.
-:func:`pisac_bench.harness.run_setup.build_run` then builds the run's objects from the plan.
+:func:`pisac_bench.harness.run.setup.build_run` then builds the run's objects from the plan.
 
 One value needs the built agent: the pre-training steps it asks for its task (its
 ``pretrain_updates(task)``), which :meth:`RunPlan.resolved_for` fills in.
@@ -20,16 +20,16 @@ from types import MappingProxyType
 from typing import Any
 
 from pisac_bench import seeding
-from pisac_bench.harness.config import (
+from pisac_bench.harness.evaluation.run_evals import check_video_points
+from pisac_bench.harness.run.config import (
     ResolvedRun,
     RunConfig,
     check_budget_trains,
     check_counts,
     resolve_run,
 )
-from pisac_bench.harness.run_evals import check_video_points
-from pisac_bench.harness.schedule import EvalSchedule
-from pisac_bench.harness.transfer import check_target, frozen_agent_config
+from pisac_bench.harness.run.schedule import EvalSchedule
+from pisac_bench.harness.run.transfer import check_target, frozen_agent_config
 from pisac_bench.tasks import DEFAULT_PROTOCOL
 from pisac_bench.wrappers.settings import EnvSettings
 
@@ -98,7 +98,7 @@ def plan_run(config: RunConfig, *, collection_only: bool = False) -> RunPlan:
 
     ``collection_only`` allows a budget that ends inside the initial random collection (a
     verification of a record's first evaluations); otherwise
-    :func:`~pisac_bench.harness.config.check_budget_trains` refuses it.
+    :func:`~pisac_bench.harness.run.config.check_budget_trains` refuses it.
 
     Raises:
         ValueError: an unknown agent or task, a bad count, env override, video point, transfer
@@ -107,7 +107,7 @@ def plan_run(config: RunConfig, *, collection_only: bool = False) -> RunPlan:
     """
     from pisac_bench.agents.options import config_from_options
     from pisac_bench.agents.registry import resolve_agent_class
-    from pisac_bench.harness.agent_setup import agent_obs_kind
+    from pisac_bench.harness.run.agent_setup import agent_obs_kind
     from pisac_bench.wrappers import resolve_env_settings
 
     agent_class = resolve_agent_class(config.agent)

@@ -40,7 +40,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.storage import writing
+from pisac_bench.harness.records.storage import writing
 
 __all__ = ["LOCK_NAME", "RunDirBusy", "lock_owner", "own_run_dir"]
 

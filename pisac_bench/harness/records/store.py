@@ -3,7 +3,7 @@
 A run root (``--root``, ``--run-dir``, a path given to ``report``, ``verify``, ``track`` or
 ``leaderboard build``) is one of
 - a path, or a ``file://`` URI (an NFS mount, a local disk): the files are written in place, each
-  atomically (a temporary file and a rename, :mod:`pisac_bench.harness.storage`); no dependency;
+  atomically (a temporary file and a rename, :mod:`pisac_bench.harness.records.storage`); no dependency;
 - the URI of an object store, ``s3://bucket/prefix``, ``gs://bucket/prefix`` (any fsspec protocol):
   read and written through fsspec (``pip install 'pisac-bench[remote]'``: s3fs, gcsfs). The
   standard variables configure it, ``AWS_ENDPOINT_URL`` included, so MinIO or any S3-compatible
@@ -11,7 +11,7 @@ A run root (``--root``, ``--run-dir``, a path given to ``report``, ``verify``, `
 
 :class:`RemoteStore` is the small interface the harness uses of an object store: whole-object reads
 and writes (an object store's PUT is atomic), a create-only write (S3 ``If-None-Match: *``, s3fs's
-``mode="xb"``) that is the commit and the fence of :mod:`pisac_bench.harness.remote_run`, listing,
+``mode="xb"``) that is the commit and the fence of :mod:`pisac_bench.harness.run.remote_run`, listing,
 and file transfers. Transient errors are retried.
 """
 

@@ -16,7 +16,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.store import RemoteStore, is_remote, local_path
+from pisac_bench.harness.records.store import RemoteStore, is_remote, local_path
 
 __all__ = ["check_root_is_shared"]
 

@@ -1,6 +1,6 @@
 """The wiring of one run: its env, agent, replay buffer and evaluator, and its record dicts.
 
-:func:`build_run` builds a run from its plan (:func:`~pisac_bench.harness.run_plan.plan_run`,
+:func:`build_run` builds a run from its plan (:func:`~pisac_bench.harness.run.plan.plan_run`,
 which resolved and checked everything a config says before this builds anything) and writes
 nothing, so an agent that fails in its constructor leaves no run directory behind.
 """
@@ -20,18 +20,18 @@ import numpy as np
 from pisac_bench.agents.context import RunContext, RunProtocol
 from pisac_bench.agents.device import torch_threads
 from pisac_bench.doctor import compute_info, gl_info
-from pisac_bench.harness.agent_setup import (
+from pisac_bench.harness.evaluation.run_evals import RunEvaluator
+from pisac_bench.harness.records.types import ConfigRecord, EvalEntry, RunSummary
+from pisac_bench.harness.run.agent_setup import (
     BuiltAgent,
     agent_pretrain_updates,
     build_agent,
 )
-from pisac_bench.harness.checkpoint import LoopState
-from pisac_bench.harness.config import ResolvedRun, RunConfig
-from pisac_bench.harness.prefetch import BatchPrefetcher
-from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
-from pisac_bench.harness.run_evals import RunEvaluator
-from pisac_bench.harness.run_plan import RunPlan
-from pisac_bench.harness.schedule import EvalSchedule
+from pisac_bench.harness.run.checkpoint import LoopState
+from pisac_bench.harness.run.config import ResolvedRun, RunConfig
+from pisac_bench.harness.run.plan import RunPlan
+from pisac_bench.harness.run.prefetch import BatchPrefetcher
+from pisac_bench.harness.run.schedule import EvalSchedule
 from pisac_bench.numerics import numerics_record
 from pisac_bench.replay import ReplayBuffer, replay_for_spaces
 from pisac_bench.tasks import protocol_record, task_table
@@ -152,7 +152,7 @@ class Run:
 
 
 def build_run(plan: RunPlan, run_dir: Path, env_factory: EnvFactory | None = None) -> Run:
-    """Build a planned run's objects (:func:`~pisac_bench.harness.run_plan.plan_run`); writes no file.
+    """Build a planned run's objects (:func:`~pisac_bench.harness.run.plan.plan_run`); writes no file.
 
     The training env, the agent (of the plan's class), the replay buffer, the evaluator and the
     batch prefetcher. ``env_factory`` builds the training and evaluation envs (default

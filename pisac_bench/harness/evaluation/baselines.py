@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from pisac_bench.harness.evaluation import run_episode
+from pisac_bench.harness.evaluation.episodes import run_episode
 from pisac_bench.seeding import eval_episode_seed
 from pisac_bench.tasks import DEFAULT_PROTOCOL
 from pisac_bench.wrappers import make_env

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from pisac_bench.harness.records import atomic_write_json
-from pisac_bench.harness.storage import file_sha256, writing
+from pisac_bench.harness.records.run_record import atomic_write_json
+from pisac_bench.harness.records.storage import file_sha256, writing
 
 __all__ = [
     "CheckpointError",

@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from pisac_bench.harness.checkpoint import METRIC_COUNTERS
-from pisac_bench.harness.record_types import MetricLine
+from pisac_bench.harness.records.types import MetricLine
+from pisac_bench.harness.run.checkpoint import METRIC_COUNTERS
 
 __all__ = ["MetricTracking", "format_eval_pairs", "format_tracking", "metric_tracking"]
 

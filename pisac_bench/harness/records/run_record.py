@@ -6,7 +6,7 @@ Files:
     metrics.jsonl  training metrics (means over windows of updates), one JSON object per line
     summary.json   status (running / finished / failed), reason, progress, milestone scores
     traceback.txt  the full traceback of a run that failed (the summary has its last line)
-    checkpoint/    the latest checkpoint (see :mod:`pisac_bench.harness.checkpoint`)
+    checkpoint/    the latest checkpoint (see :mod:`pisac_bench.harness.run.checkpoint`)
     superseded-<UTC time>/  the files of an earlier try that had to start over (its checkpoint was
                    gone); kept, never read as a run
 
@@ -20,17 +20,18 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pisac_bench.errors import AgentError
-from pisac_bench.harness.record_types import ConfigRecord, EvalEntry, RunSummary
-from pisac_bench.harness.storage import atomic_write_text, writing
+from pisac_bench.harness.records.storage import atomic_write_text, writing
+from pisac_bench.harness.records.types import ConfigRecord, EvalEntry, RunSummary
 
 __all__ = [
+    "find_runs",
     "MetricWriter",
     "RunRecord",
     "RunRecordError",
@@ -115,7 +116,7 @@ class RunRecord:
     def __init__(self, run_dir: str | Path, sink: Any = None) -> None:
         self.dir = Path(run_dir)
         self.sink = sink
-        """Where each written file is also pushed: a :class:`~pisac_bench.harness.remote_run.RemoteSink`
+        """Where each written file is also pushed: a :class:`~pisac_bench.harness.run.remote_run.RemoteSink`
         for a run whose record lives in a store (None: the directory is the record)."""
 
     def _written(self, path: Path) -> None:
@@ -385,3 +386,27 @@ class MetricWriter:
         """Close TensorBoard's writer."""
         if self._tensorboard is not None:
             self._tensorboard.close()
+
+
+def _is_run_record(config_path: Path) -> bool:
+    """Not a file inside a checkpoint or a superseded try's folder."""
+    return not any(
+        part == "checkpoint" or part.startswith(SUPERSEDED_PREFIX) for part in config_path.parts
+    )
+
+
+def find_runs(paths: Iterable[str | Path]) -> list[Path]:
+    """Run directories named, or found below the directories named (those with config.json)."""
+    found: list[Path] = []
+    for path in map(Path, paths):
+        if not path.exists():
+            raise ValueError(f"{path} does not exist")
+        if (path / "config.json").exists():
+            found.append(path)
+        else:
+            found.extend(sorted(p.parent for p in path.rglob("config.json") if _is_run_record(p)))
+    if not found:
+        raise ValueError(
+            f"no run records (directories with config.json) under {', '.join(map(str, paths))}"
+        )
+    return found

@@ -19,10 +19,10 @@ from typing import Any
 
 from pisac_bench.agents.registry import resolve_agent_class
 from pisac_bench.agents.representation import RepresentationPISAC
-from pisac_bench.harness.checkpoint import has_checkpoint, load_checkpoint, state_sha256
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.record_types import ConfigRecord
-from pisac_bench.harness.records import RunRecord
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.records.types import ConfigRecord
+from pisac_bench.harness.run.checkpoint import has_checkpoint, load_checkpoint, state_sha256
+from pisac_bench.harness.run.config import RunConfig
 
 __all__ = ["check_source", "check_target", "frozen_agent_config", "load_source_representation"]
 

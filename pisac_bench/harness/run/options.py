@@ -1,4 +1,4 @@
-"""The command line's run options, generated from :class:`~pisac_bench.harness.config.RunConfig`.
+"""The command line's run options, generated from :class:`~pisac_bench.harness.run.config.RunConfig`.
 
 Each field of ``RunConfig`` but the run's identity on the command line (agent, task, seed) is one
 option, named after the field (``--eval-episodes``), with the field's docstring as its help and no
@@ -20,7 +20,7 @@ import typing
 from collections.abc import Sequence
 from typing import Any
 
-from pisac_bench.harness.config import RunConfig, parse_env_steps
+from pisac_bench.harness.run.config import RunConfig, parse_env_steps
 from pisac_bench.numerics import MODES
 
 __all__ = ["add_run_options", "field_docs", "key_values", "run_config_from_args"]

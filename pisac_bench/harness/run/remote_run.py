@@ -13,7 +13,7 @@ How an attempt runs (:func:`train_remote`):
    directory per run URI) is rebuilt from the store: the small files, and the checkpoint of the
    newest commit whose objects match their sha256 (a commit that does not is skipped, with a
    warning, for the one before);
-2. the run trains there as a local run does (:func:`pisac_bench.harness.train.train`), and every
+2. the run trains there as a local run does (:func:`pisac_bench.harness.run.train.train`), and every
    record file it writes is pushed whole: config.json at the start, evals.json after every
    evaluation, metrics.jsonl and summary.json at each checkpoint and at the end;
 3. a checkpoint is uploaded as the next generation's objects and committed by a create-only write of
@@ -42,8 +42,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.storage import file_sha256
-from pisac_bench.harness.store import RemoteStore, is_remote
+from pisac_bench.harness.records.storage import file_sha256
+from pisac_bench.harness.records.store import RemoteStore, is_remote
 
 __all__ = [
     "CHECKPOINT_FILES",
@@ -57,7 +57,7 @@ __all__ = [
 
 #: The record's small files, pushed whole whenever the run writes them.
 RECORD_FILES = ("config.json", "evals.json", "metrics.jsonl", "summary.json", "traceback.txt")
-#: A checkpoint's files (:mod:`pisac_bench.harness.checkpoint`).
+#: A checkpoint's files (:mod:`pisac_bench.harness.run.checkpoint`).
 CHECKPOINT_FILES = ("state.pt", "frames.npy", "manifest.json")
 
 
@@ -140,7 +140,7 @@ def local_view(path: str | Path) -> Iterator[Path]:
     (no checkpoints) under a URI are downloaded, byte for byte, into a temporary directory.
     """
     if not is_remote(path):
-        from pisac_bench.harness.store import local_path
+        from pisac_bench.harness.records.store import local_path
 
         yield local_path(path)
         return
@@ -217,8 +217,8 @@ class RemoteSink:
 
 
 def train_remote(config: Any, uri: str, **train_kwargs: Any) -> Any:
-    """:func:`pisac_bench.harness.train.train` of a run whose record lives at ``uri``."""
-    from pisac_bench.harness.train import train
+    """:func:`pisac_bench.harness.run.train.train` of a run whose record lives at ``uri``."""
+    from pisac_bench.harness.run.train import train
 
     store = RemoteStore(uri)
     staging = staging_dir(uri)

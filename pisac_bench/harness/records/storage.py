@@ -5,7 +5,7 @@ permission (``EACCES``, ``EPERM``) or a failing device (``EIO``) at any write of
 checkpoint, a report or a leaderboard becomes a :class:`StorageError`: it names the path, the
 errno's meaning and what to do, and the command ends with exit status 4 (``pisac-bench`` prints
 the message, never a traceback). Every writer of the package writes to a temporary file and renames
-it into place (:func:`pisac_bench.harness.records.atomic_write_text`, the checkpoint's
+it into place (:func:`pisac_bench.harness.records.run_record.atomic_write_text`, the checkpoint's
 ``checkpoint.tmp/``), so a refused write leaves the file it would have replaced as it was.
 
 Where a refusal can be known before anything starts, :func:`check_writable` (a probe file in the

@@ -15,16 +15,16 @@ import numpy as np
 from pisac_bench import seeding
 from pisac_bench.agents.checks import checked_act
 from pisac_bench.agents.device import torch_threads_while
-from pisac_bench.harness.checkpoint import LoopState
-from pisac_bench.harness.evaluation import (
+from pisac_bench.harness.evaluation.episodes import (
     EnvSpec,
     EvalWorkerPool,
     evaluate_sequential,
     make_eval_env,
 )
-from pisac_bench.harness.record_types import EvalEntry
-from pisac_bench.harness.schedule import EvalSchedule
-from pisac_bench.harness.video import record_episode_video, video_path
+from pisac_bench.harness.evaluation.video import record_episode_video, video_path
+from pisac_bench.harness.records.types import EvalEntry
+from pisac_bench.harness.run.checkpoint import LoopState
+from pisac_bench.harness.run.schedule import EvalSchedule
 
 __all__ = ["EVAL_ACT_TORCH_THREADS", "RunEvaluator", "check_video_points"]
 

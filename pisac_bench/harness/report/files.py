@@ -11,8 +11,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from pisac_bench.harness.remote_run import local_view
-from pisac_bench.harness.store import RemoteStore, is_remote, local_path
+from pisac_bench.harness.records.store import RemoteStore, is_remote, local_path
+from pisac_bench.harness.run.remote_run import local_view
 from pisac_bench.tasks import TASKS
 
 __all__ = ["write_local_report", "write_report"]
@@ -58,16 +58,14 @@ def write_local_report(
 
     ``random_episodes`` > 0 measures the random policy on each task for the baseline column/line.
     """
-    from pisac_bench.harness.baselines import random_policy_returns
-    from pisac_bench.harness.metric_plots import plot_training_metrics
-    from pisac_bench.harness.records import atomic_write_text
-    from pisac_bench.harness.report import (
-        format_report,
-        load_runs,
-        plot_learning_curves,
-        reference_scores,
-    )
-    from pisac_bench.harness.storage import check_writable
+    from pisac_bench.harness.evaluation.baselines import random_policy_returns
+    from pisac_bench.harness.records.run_record import atomic_write_text
+    from pisac_bench.harness.records.storage import check_writable
+    from pisac_bench.harness.report.curves import plot_learning_curves
+    from pisac_bench.harness.report.metric_plots import plot_training_metrics
+    from pisac_bench.harness.report.references import reference_scores
+    from pisac_bench.harness.report.runs import load_runs
+    from pisac_bench.harness.report.tables import format_report
 
     if out is not None:  # refused before the random-policy episodes, not after them
         check_writable(out, "report directory")

@@ -7,14 +7,14 @@ Per run (units in the names):
 3. then per agent step: act (explore) -> env step -> store -> ``updates_per_agent_step`` updates
    (after every ``updates_every_agent_steps``-th agent step; protocol: every one);
 4. after any agent step that reaches an evaluation point: ``eval_episodes`` deterministic episodes
-   on separate environments with their own seeds (:mod:`pisac_bench.harness.run_evals`);
+   on separate environments with their own seeds (:mod:`pisac_bench.harness.evaluation.run_evals`);
 5. at the first episode end after every ``checkpoint_every_env_steps`` (and at the end): a
    checkpoint, from which a killed run continues exactly (CPU, fixed seed);
 6. at the episode end after a first Ctrl-C, or the last one before ``max_wall_s``: a checkpoint,
-   and a stop (:mod:`pisac_bench.harness.interrupt`).
+   and a stop (:mod:`pisac_bench.harness.run.interrupt`).
 
-Beside it: ``run_plan`` (the config resolved first), ``run_setup`` (built from the plan), ``resume``
-(the rule), ``checkpoint``, ``records``, ``progress``.
+Beside it in the run wing: ``plan`` (the config resolved first), ``setup`` (built from the plan),
+``resume`` (the rule), ``checkpoint``, ``progress``; the records wing writes the run record.
 """
 
 from __future__ import annotations
@@ -28,16 +28,22 @@ from typing import Any
 
 from pisac_bench.agents.checks import AgentError, checked_act, checked_bind, checked_update
 from pisac_bench.agents.device import torch_threads, tune_cpu_allocator
-from pisac_bench.harness.checkpoint import (
+from pisac_bench.harness.records.run_lock import own_run_dir
+from pisac_bench.harness.records.run_record import MetricWriter, RunRecord
+from pisac_bench.harness.records.storage import StorageError, check_free_space, storage_error
+from pisac_bench.harness.records.store import is_remote, local_path
+from pisac_bench.harness.records.types import RunSummary
+from pisac_bench.harness.run.checkpoint import (
     CheckpointError,
     checkpoint_bytes_estimate,
     restore_run,
     save_run,
     state_sha256,
 )
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.interrupt import RunInterrupted, StopRequest, stop_at_episode_end_on_sigint
-from pisac_bench.harness.progress import (
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.interrupt import RunInterrupted, StopRequest, stop_at_episode_end_on_sigint
+from pisac_bench.harness.run.plan import RunPlan, plan_run
+from pisac_bench.harness.run.progress import (
     PROGRESS_MODES,
     ProgressReporter,
     RunClock,
@@ -45,16 +51,10 @@ from pisac_bench.harness.progress import (
     progress_mode,
     thread_change_warning,
 )
-from pisac_bench.harness.record_types import RunSummary
-from pisac_bench.harness.records import MetricWriter, RunRecord
-from pisac_bench.harness.remote_run import RunSuperseded, train_remote
-from pisac_bench.harness.resume import ResumePlan, check_same_device_type, plan_resume
-from pisac_bench.harness.run_lock import own_run_dir
-from pisac_bench.harness.run_plan import RunPlan, plan_run
-from pisac_bench.harness.run_setup import EnvFactory, Run, build_run, config_record, run_summary
-from pisac_bench.harness.storage import StorageError, check_free_space, storage_error
-from pisac_bench.harness.store import is_remote, local_path
-from pisac_bench.harness.transfer import load_source_representation
+from pisac_bench.harness.run.remote_run import RunSuperseded, train_remote
+from pisac_bench.harness.run.resume import ResumePlan, check_same_device_type, plan_resume
+from pisac_bench.harness.run.setup import EnvFactory, Run, build_run, config_record, run_summary
+from pisac_bench.harness.run.transfer import load_source_representation
 from pisac_bench.numerics import check_run_numerics, run_kernels
 from pisac_bench.tasks import WRAPPER_SETTINGS
 from pisac_bench.validation import positive_int
@@ -303,16 +303,16 @@ def train(
 
     ``run_dir`` may be a store's URI (``s3://bucket/runs/AGENT/TASK/seed_N``): the run then trains
     in a node-local staging directory and pushes its record and checkpoints to the store
-    (:mod:`pisac_bench.harness.remote_run`, which passes ``sink``).
+    (:mod:`pisac_bench.harness.run.remote_run`, which passes ``sink``).
 
     ``progress`` is one of :data:`PROGRESS_MODES`, or True (bar), False (off), None (auto).
     ``env_factory`` builds the envs as ``make_env`` does (the default; tests pass fakes).
     ``collection_only`` allows a budget that ends inside the initial random collection (no gradient
-    step; :func:`~pisac_bench.harness.config.check_budget_trains` refuses it otherwise): a
+    step; :func:`~pisac_bench.harness.run.config.check_budget_trains` refuses it otherwise): a
     verification of a record's first evaluations.
 
     Returns the summary. What a run directory asks for (nothing, resume, extend, start over) is
-    :func:`~pisac_bench.harness.resume.decide_resume`'s rule. Nothing is written before the config,
+    :func:`~pisac_bench.harness.run.resume.decide_resume`'s rule. Nothing is written before the config,
     the agent and the checkpoint have been accepted.
 
     Raises:

@@ -15,9 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from pisac_bench.harness.checkpoint import has_checkpoint
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.records import RunRecord, RunRecordError
+from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
+from pisac_bench.harness.run.checkpoint import has_checkpoint
+from pisac_bench.harness.run.config import RunConfig
 
 __all__ = [
     "ResumeAction",

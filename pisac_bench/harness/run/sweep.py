@@ -18,12 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.config import RunConfig
-from pisac_bench.harness.evaluation import worker_context
-from pisac_bench.harness.ray_preflight import check_root_is_shared
-from pisac_bench.harness.records import RunRecord
-from pisac_bench.harness.resume import plan_resume
-from pisac_bench.harness.store import is_remote, join_root
+from pisac_bench.harness.evaluation.episodes import worker_context
+from pisac_bench.harness.records.run_record import RunRecord
+from pisac_bench.harness.records.store import is_remote, join_root
+from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.ray_preflight import check_root_is_shared
+from pisac_bench.harness.run.resume import plan_resume
 from pisac_bench.numerics import settings_for
 
 __all__ = ["SweepResult", "default_run_dir", "plan_sweep", "run_sweep"]
@@ -41,10 +41,10 @@ def default_run_dir(root: str | Path, agent: str, task: str, seed: int) -> Any:
 
 def _finished_before(run_dir: str, config: RunConfig) -> bool:
     """Whether the run is finished with at least ``config``'s budget (its record read where it is)."""
-    from pisac_bench.harness.remote_run import local_view
+    from pisac_bench.harness.run.remote_run import local_view
 
     if is_remote(run_dir):
-        from pisac_bench.harness.store import RemoteStore
+        from pisac_bench.harness.records.store import RemoteStore
 
         if RemoteStore(run_dir).read_bytes("config.json") is None:
             return False
@@ -98,7 +98,7 @@ def run_memory_bytes(config: RunConfig) -> int:
     2.0
     """
     from pisac_bench.agents import resolve_agent_class
-    from pisac_bench.harness.config import REPLAY_CAPACITY
+    from pisac_bench.harness.run.config import REPLAY_CAPACITY
 
     capacity = int(config.replay_capacity or REPLAY_CAPACITY)
     pixels = getattr(resolve_agent_class(config.agent), "obs_kind", "pixels") == "pixels"
@@ -114,7 +114,7 @@ def ray_resources(config: RunConfig, cluster_gpus: float) -> dict[str, int]:
     should train on a GPU must ask for it.
 
     Example:
-        >>> from pisac_bench.harness.config import RunConfig
+        >>> from pisac_bench.harness.run.config import RunConfig
         >>> ray_resources(RunConfig(agent="pisac", task="cartpole-swingup"), cluster_gpus=4)
         {'num_cpus': 1, 'num_gpus': 1}
         >>> ray_resources(RunConfig(agent="pisac", task="cartpole-swingup", device="cpu"), 4)
@@ -128,8 +128,8 @@ def ray_resources(config: RunConfig, cluster_gpus: float) -> dict[str, int]:
 def _run_one(
     config: RunConfig, run_dir: str, progress: str, env_factory: Callable[..., Any] | None = None
 ) -> SweepResult:
-    from pisac_bench.harness.remote_run import RunSuperseded
-    from pisac_bench.harness.train import TrainingFailed, train
+    from pisac_bench.harness.run.remote_run import RunSuperseded
+    from pisac_bench.harness.run.train import TrainingFailed, train
 
     base = (config.agent, config.task, config.seed, run_dir)
     try:

@@ -1,0 +1,1 @@
+"""The records wing: run records and their files, storage faults, stores, ownership."""

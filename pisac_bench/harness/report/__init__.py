@@ -1,0 +1,1 @@
+"""The report wing: tables, curves and files of run records; tracking and verification."""
