@@ -16,6 +16,8 @@ from pisac_bench.harness.report.curves import learning_curve_figure, plot_learni
 from pisac_bench.harness.report.references import ReferenceScore
 from pisac_bench.harness.report.runs import load_runs
 from pisac_bench.harness.report.tables import format_report, milestone_rows
+from pisac_bench.harness.run import setup
+from tests.fakes import make_fake_env
 
 ROOT = Path(__file__).resolve().parents[2]
 AGENT = "tests.agents.custom_agents:RandomStateAgent"
@@ -31,13 +33,20 @@ SWEEP = ["sweep", "--agents", AGENT, "--tasks", "cartpole-swingup", "--seeds", "
 @pytest.fixture(scope="module")
 def sweep_root(tmp_path_factory):
     """Seed 0 trained by ``train``, then a ``sweep`` of seeds 0 and 1 (which skips seed 0 as
-    finished, trains seed 1 and ends with the report); the root and the sweep's stdout."""
+    finished, trains seed 1 and ends with the report); the root and the sweep's stdout.
+
+    The commands as a user runs them, on the fake envs (the harness's default env factory
+    replaced in this process, where the sweep's one worker trains); the report's random-policy
+    baseline is measured on the real env.
+    """
     root = tmp_path_factory.mktemp("runs")
     train = ["train", "--agent", AGENT, "--task", "cartpole-swingup", "--seed", "0"]
-    assert main([*train, "--root", str(root), *FAST]) == 0
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        assert main([*SWEEP, "--root", str(root), *FAST[:-2]]) == 0
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(setup, "default_env_factory", lambda: make_fake_env)
+        assert main([*train, "--root", str(root), *FAST]) == 0
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            assert main([*SWEEP, "--root", str(root), *FAST[:-2]]) == 0
     return root, out.getvalue()
 
 
