@@ -83,13 +83,18 @@ class FakeEnv:
         if self._env_steps >= EPISODE_ENV_STEPS:
             raise RuntimeError("call reset() before step(): the episode has ended")
         action = np.asarray(action, dtype=np.float64)
-        assert action.shape == (1,) and np.all(np.abs(action) <= 1.0), action
+        assert action.shape == (1,) and -1.0 <= action[0] <= 1.0, action
         repeat = min(self.settings.action_repeat, EPISODE_ENV_STEPS - self._env_steps)
-        reward, push, state = 0.0, 0.1 * float(action[0]), self._state.tolist()
-        for noise in self._random.normal(0.0, 0.05, (repeat, STATE_DIM)).tolist():
-            state = [min(3.0, max(-3.0, 0.95 * x + push + n)) for x, n in zip(state, noise, strict=True)]
-            reward += math.exp(-sum(x * x for x in state))
-        self._state = np.asarray(state)
+        reward, push = 0.0, 0.1 * float(action[0])
+        x0, x1, x2, x3, x4 = self._state.tolist()  # STATE_DIM, unrolled: this runs per env step
+        for n0, n1, n2, n3, n4 in self._random.normal(0.0, 0.05, (repeat, STATE_DIM)).tolist():
+            x0 = min(3.0, max(-3.0, 0.95 * x0 + push + n0))
+            x1 = min(3.0, max(-3.0, 0.95 * x1 + push + n1))
+            x2 = min(3.0, max(-3.0, 0.95 * x2 + push + n2))
+            x3 = min(3.0, max(-3.0, 0.95 * x3 + push + n3))
+            x4 = min(3.0, max(-3.0, 0.95 * x4 + push + n4))
+            reward += math.exp(-(x0 * x0 + x1 * x1 + x2 * x2 + x3 * x3 + x4 * x4))
+        self._state = np.asarray([x0, x1, x2, x3, x4])
         self._env_steps += repeat
         truncated = self._env_steps >= EPISODE_ENV_STEPS
         return self._observe(), reward, False, truncated, {"env_steps": repeat}

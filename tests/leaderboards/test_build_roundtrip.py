@@ -1,10 +1,11 @@
 """Build from run records -> validate -> render (Markdown, HTML in Chromium) -> compare.
 
-The records are written by ``train`` on the protocol (100k env steps of cartpole-swingup, 101
-evaluations of 10 episodes) with a random agent on the fake env of tests/fakes.py, so that they reach
-the 100k milestone in seconds; the leaderboard reads only the records. Refusals use short
-off-protocol runs. ``test_committed_records_rebuild_the_measured_leaderboard`` builds from the
-committed records of real runs.
+The records are two real runs' committed records (``results/state-sac``: state SAC on
+cartpole-swingup, seeds 0 and 1, trained by ``train`` on the protocol to 100k env steps, 101
+evaluations of 10 episodes), copied; the leaderboard reads only the records. Refusals use short
+off-protocol runs on the fake env of tests/fakes.py.
+``test_committed_records_rebuild_the_measured_leaderboards`` rebuilds the committed boards from all
+the committed records.
 """
 
 import dataclasses
@@ -19,7 +20,6 @@ import pytest
 from pisac_bench.cli import main
 from pisac_bench.harness.records.run_record import RunRecord
 from pisac_bench.harness.run.config import RunConfig
-from pisac_bench.harness.run.sweep import plan_sweep, run_sweep
 from pisac_bench.harness.run.train import train
 from pisac_bench.leaderboards.build import BuildRefused, measured_entries
 from pisac_bench.leaderboards.validate import load_leaderboard
@@ -28,19 +28,18 @@ from tests.fakes import make_fake_env
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = ROOT / "leaderboards" / "reference.json"
 AGENT = "tests.agents.custom_agents:RandomStateAgent"
-LABEL = "random-states"
+COMMITTED = ROOT / "results" / "state-sac" / "state-sac" / "cartpole-swingup"
+SEEDS = (0, 1)
+LABEL = "state-sac-two-seeds"
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
-    template = RunConfig(
-        agent=AGENT, task="cartpole-swingup", seed=0, budget_env_steps=100_000, torch_threads=1
-    )
-    # The two seeds at once, in the local sweep's 2 worker processes (the 2 cores of CI).
-    plan = plan_sweep([AGENT], ["cartpole-swingup"], [0, 1], template, root)
-    results = run_sweep(plan, workers=2, progress="off", env_factory=make_fake_env)
-    assert [r.outcome for r in results] == ["finished", "finished"], results
+    for seed in SEEDS:
+        shutil.copytree(
+            COMMITTED / f"seed_{seed}", root / "state-sac" / "cartpole-swingup" / f"seed_{seed}"
+        )
     return root
 
 
@@ -57,12 +56,7 @@ def test_build_validate(board, runs):
     assert entry["agent"]["name"] == LABEL and entry["n_seeds"] == 2
     assert entry["task"] == "cartpole-swingup" and entry["budget_env_steps"] == 100_000
     for score in entry["scores"]:
-        summary = RunRecord(
-            runs
-            / "tests.agents.custom_agents_RandomStateAgent"
-            / "cartpole-swingup"
-            / f"seed_{score['seed']}"
-        ).summary()
+        summary = RunRecord(runs / "state-sac" / "cartpole-swingup" / f"seed_{score['seed']}").summary()
         assert score["score"] == summary["milestones"]["100000"]
     assert entry["provenance"]["kind"] == "measured" and len(entry["provenance"]["runs"]) == 2
     assert main(["leaderboard", "validate", str(board)]) == 0
@@ -131,7 +125,7 @@ def test_unfinished_failed_and_off_protocol_runs_are_refused(tmp_path, runs):
     _short(tmp_path, "off_protocol", initial_collect_agent_steps=100)
     failed = tmp_path / "failed"
     shutil.copytree(
-        runs / "tests.agents.custom_agents_RandomStateAgent" / "cartpole-swingup" / "seed_0",
+        runs / "state-sac" / "cartpole-swingup" / "seed_0",
         failed,
         ignore=shutil.ignore_patterns("checkpoint"),
     )
