@@ -116,6 +116,7 @@ def test_ctrl_c_in_the_last_episode_lets_the_run_finish(tmp_path):
     assert summary["status"] == "finished" and summary["env_steps"] == 2000
 
 
+@pytest.mark.slow  # a run, then its verification stopped (20-25 s)
 def test_verify_stops_its_rerun_at_once(tmp_path):
     """``verify`` throws its rerun away: a Ctrl-C there stops at once, with no checkpoint kept."""
     run_dir = tmp_path / "run"

@@ -77,9 +77,11 @@ def _kill_at_random_point(config, run_dir, duration_s, rng, fake, tries=4):
 @pytest.mark.parametrize(
     ("config", "fake"),
     [
-        (STATE, True),
+        # A SIGKILL at a random point, retried until it lands mid-run: 30-70 s each, so slow; the
+        # default suite resumes exactly in test_train.py (wall-time stop) and test_damaged_records.py.
+        pytest.param(STATE, True, marks=pytest.mark.slow),
         pytest.param(STATE, False, marks=pytest.mark.slow),
-        (PIXELS, True),
+        pytest.param(PIXELS, True, marks=pytest.mark.slow),
     ],
     ids=["state-sac-fake-env", "state-sac", "sac-pixels-fake-env"],
 )

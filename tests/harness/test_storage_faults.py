@@ -179,7 +179,14 @@ def fault_reference(tmp_path_factory) -> RunRecord:
     return RunRecord(run_dir)
 
 
-@pytest.mark.parametrize("code", [errno.EACCES, errno.EDQUOT, errno.EIO])
+@pytest.mark.parametrize(
+    "code",
+    [  # the same path for each errno (10-20 s each): one in the default suite, the others slow
+        pytest.param(errno.EACCES, marks=pytest.mark.slow),
+        pytest.param(errno.EDQUOT, marks=pytest.mark.slow),
+        errno.EIO,
+    ],
+)
 def test_a_refused_record_write_leaves_the_record_as_it_was(
     tmp_path, monkeypatch, code, fault_reference
 ):
