@@ -21,12 +21,14 @@ __all__ = [
     "checked_bind",
     "checked_metrics",
     "checked_update",
+    "class_path",
     "metrics_to_floats",
     "validate_agent_class",
 ]
 
 
-def _name(agent: Any) -> str:
+def class_path(agent: Any) -> str:
+    """``module:QualifiedName`` of an agent class, or of an agent's class."""
     cls = agent if isinstance(agent, type) else type(agent)
     return f"{cls.__module__}:{cls.__qualname__}"
 
@@ -42,17 +44,17 @@ def validate_agent_class(cls: Any) -> type[Agent]:
     ]
     if missing:
         raise TypeError(
-            f"agent class {_name(cls)} lacks {', '.join(missing)} (see pisac_bench.agents.Agent)"
+            f"agent class {class_path(cls)} lacks {', '.join(missing)} (see pisac_bench.agents.Agent)"
         )
     abstract = sorted(getattr(cls, "__abstractmethods__", ()))
     if abstract:
-        raise TypeError(f"agent class {_name(cls)} leaves abstract methods {abstract}")
+        raise TypeError(f"agent class {class_path(cls)} leaves abstract methods {abstract}")
     obs_kind = getattr(cls, "obs_kind", "pixels")
     if obs_kind not in ("pixels", "states"):
-        raise TypeError(f"{_name(cls)}.obs_kind must be 'pixels' or 'states', got {obs_kind!r}")
+        raise TypeError(f"{class_path(cls)}.obs_kind must be 'pixels' or 'states', got {obs_kind!r}")
     window = getattr(cls, "window_agent_steps", 2)
     if not isinstance(window, int) or window < 2:
-        raise TypeError(f"{_name(cls)}.window_agent_steps must be an int >= 2, got {window!r}")
+        raise TypeError(f"{class_path(cls)}.window_agent_steps must be an int >= 2, got {window!r}")
     return cls
 
 
@@ -61,23 +63,25 @@ def checked_act(agent: Agent, obs: np.ndarray, *, explore: bool, action_space: s
     try:
         action = agent.act(obs, explore=explore)
     except Exception as error:
-        raise AgentError(f"{_name(agent)}.act raised {type(error).__name__}: {error}") from error
+        raise AgentError(f"{class_path(agent)}.act raised {type(error).__name__}: {error}") from error
     if isinstance(action, torch.Tensor):
         action = action.detach().cpu().numpy()
     try:
         array = np.asarray(action, dtype=np.float32)
     except (TypeError, ValueError) as error:
-        raise AgentError(f"{_name(agent)}.act returned {action!r}, not an array of numbers") from error
+        raise AgentError(
+            f"{class_path(agent)}.act returned {action!r}, not an array of numbers"
+        ) from error
     if array.shape != action_space.shape:
         raise AgentError(
-            f"{_name(agent)}.act returned an action of shape {array.shape}; the task's actions are "
+            f"{class_path(agent)}.act returned an action of shape {array.shape}; the task's actions are "
             f"{action_space.shape} (act takes one observation and returns one action)"
         )
     if not np.isfinite(array).all():
-        raise AgentError(f"{_name(agent)}.act returned a non-finite action {array}")
+        raise AgentError(f"{class_path(agent)}.act returned a non-finite action {array}")
     if (array < action_space.low).any() or (array > action_space.high).any():
         raise AgentError(
-            f"{_name(agent)}.act returned {array}, outside "
+            f"{class_path(agent)}.act returned {array}, outside "
             f"[{action_space.low.min()}, {action_space.high.max()}]"
         )
     return array
@@ -93,12 +97,12 @@ def checked_bind(agent: Any, context: RunContext) -> bool:
     if bind is None:
         return False
     if not callable(bind):
-        raise AgentError(f"{_name(agent)}.bind_run_context is {bind!r}, not a method")
+        raise AgentError(f"{class_path(agent)}.bind_run_context is {bind!r}, not a method")
     try:
         bind(context)
     except Exception as error:
         raise AgentError(
-            f"{_name(agent)}.bind_run_context raised {type(error).__name__}: {error}"
+            f"{class_path(agent)}.bind_run_context raised {type(error).__name__}: {error}"
         ) from error
     return True
 
@@ -124,18 +128,18 @@ def checked_update(
     method = getattr(agent, "pretrain_update" if pretrain else "update", None)
     if not callable(method):
         raise AgentError(
-            f"{_name(agent)} has no pretrain_update, but the run asks for pre-training steps "
+            f"{class_path(agent)} has no pretrain_update, but the run asks for pre-training steps "
             "(--pretrain-updates): subclass pisac_bench.agents.Agent or implement it"
         )
     try:
         metrics = method(batch)
     except Exception as error:
         raise AgentError(
-            f"{_name(agent)}.{method.__name__} raised {type(error).__name__}: {error}"
+            f"{class_path(agent)}.{method.__name__} raised {type(error).__name__}: {error}"
         ) from error
     if not isinstance(metrics, Mapping):
         raise AgentError(
-            f"{_name(agent)}.{method.__name__} returned {type(metrics).__name__}, not a dict of metrics"
+            f"{class_path(agent)}.{method.__name__} returned {type(metrics).__name__}, not a dict of metrics"
         )
     if not read:
         return metrics
@@ -154,9 +158,9 @@ def checked_metrics(
         values = metrics_to_floats(metrics)
     except (TypeError, ValueError, RuntimeError) as error:
         raise AgentError(
-            f"{_name(agent)}.{method} returned metrics that are not numbers: {error}"
+            f"{class_path(agent)}.{method} returned metrics that are not numbers: {error}"
         ) from error
     bad = {k: v for k, v in values.items() if not math.isfinite(v)}
     if bad:
-        raise AgentError(f"{_name(agent)}.{method} gave non-finite metrics {bad}")
+        raise AgentError(f"{class_path(agent)}.{method} gave non-finite metrics {bad}")
     return values

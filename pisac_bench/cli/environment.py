@@ -38,12 +38,13 @@ def _cmd_env(args: argparse.Namespace) -> int:
 
 def _cmd_agents(args: argparse.Namespace) -> int:
     from pisac_bench.agents import agent_names, resolve_agent_class
+    from pisac_bench.agents.checks import class_path
 
     names = agent_names()
     width = max(len(name) for name in names)
     for name in names:
         cls = resolve_agent_class(name)
-        where = f"{cls.__module__}:{cls.__qualname__}"
+        where = class_path(cls)
         print(f"{name:{width}s} {where} ({cls.obs_kind}, window {cls.window_agent_steps} agent steps)")
     return 0
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from pisac_bench.agents.checks import validate_agent_class
+from pisac_bench.agents.checks import class_path, validate_agent_class
 from pisac_bench.agents.contract import Agent
 from pisac_bench.agents.device import resolve_device
 from pisac_bench.agents.registry import resolve_agent_class
@@ -29,7 +29,7 @@ def agent_obs_kind(agent_class: type) -> str:
 
 def _positive_int_attribute(agent: Any, name: str, default: int, minimum: int) -> int:
     """The agent's ``name`` (the contract's ``default`` if it has none), checked by positive_int."""
-    where = f"{type(agent).__module__}:{type(agent).__qualname__}.{name}"
+    where = f"{class_path(agent)}.{name}"
     try:
         return positive_int(getattr(agent, name, default), where, minimum=minimum)
     except ValueError as error:  # the agent broke the contract, not the user's input
@@ -47,7 +47,7 @@ def agent_pretrain_updates(agent: Any, task: Any) -> int:
     method = getattr(agent, "pretrain_updates", None)
     if method is None:
         return 0
-    where = f"{type(agent).__module__}:{type(agent).__qualname__}.pretrain_updates"
+    where = f"{class_path(agent)}.pretrain_updates"
     try:
         asked = method(task)
     except Exception as error:
@@ -95,7 +95,7 @@ def build_agent(
             ``window_agent_steps`` is not a usable int.
     """
     cls = resolve_agent_class(agent) if isinstance(agent, str) else validate_agent_class(agent)
-    name = name or (agent if isinstance(agent, str) else f"{cls.__module__}:{cls.__qualname__}")
+    name = name or (agent if isinstance(agent, str) else class_path(cls))
     resolved = str(resolve_device(device))
     try:
         built = cls(observation_space, action_space, seed=seed, device=resolved, **agent_config)  # type: ignore[call-arg]
@@ -107,7 +107,7 @@ def build_agent(
         ) from error
     return BuiltAgent(
         agent=built,
-        agent_class=f"{cls.__module__}:{cls.__qualname__}",
+        agent_class=class_path(cls),
         device=resolved,
         obs_kind=agent_obs_kind(cls),
         window_agent_steps=_positive_int_attribute(

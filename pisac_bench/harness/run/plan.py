@@ -105,6 +105,7 @@ def plan_run(config: RunConfig, *, collection_only: bool = False) -> RunPlan:
             target or (for an agent with a ``config_class``) option, or a budget that trains nothing.
         TypeError: the named class is not an agent.
     """
+    from pisac_bench.agents.checks import class_path
     from pisac_bench.agents.options import config_from_options
     from pisac_bench.agents.registry import resolve_agent_class
     from pisac_bench.harness.run.agent_setup import agent_obs_kind
@@ -138,7 +139,7 @@ def plan_run(config: RunConfig, *, collection_only: bool = False) -> RunPlan:
     return RunPlan(
         config=config,
         agent_class=agent_class,
-        agent_class_name=f"{agent_class.__module__}:{agent_class.__qualname__}",
+        agent_class_name=class_path(agent_class),
         obs_kind=obs_kind,
         env_settings=settings,
         env_kwargs=MappingProxyType(kwargs),
