@@ -90,6 +90,7 @@ def test_frn_module_gradients_equal_the_pure_function():
         torch.testing.assert_close(g, e)
 
 
+@pytest.mark.slow  # torch.compile builds C++ kernels: about 50 s of one core
 def test_compiled_encoder_matches_eager():
     """``compiled=True`` (torch.compile of the input scaling and FRN+TLU) against the eager encoder:
     the same features and gradients in float32; single observations take the eager path."""
@@ -112,6 +113,7 @@ def test_compiled_encoder_matches_eager():
         torch.testing.assert_close(compiled(pixels), eager(pixels), rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow  # torch.compile builds C++ kernels: about 15 s of one core per dtype
 @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
 def test_compiled_frn_kernels_match_the_eager_ones(dtype):
     """The four FRN kernels through torch.compile against their eager ops, channels_last, with a
