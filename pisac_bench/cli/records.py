@@ -12,7 +12,7 @@ __all__ = ["add_parsers"]
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    from pisac_bench.leaderboards.curves import import_curves
+    from pisac_bench.leaderboards.curves import format_imported, import_curves
 
     provenance = {
         "source": args.source,
@@ -21,9 +21,10 @@ def _cmd_import(args: argparse.Namespace) -> int:
         "protocol_statement": args.protocol_statement,
     }
     written = import_curves(args.csv, args.root, provenance)
-    print(f"{len(written)} run records imported under {args.root} (marked imported):")
-    for path in written:
-        print(f"  {path}")
+    print(
+        f"{len(written)} run records imported under {args.root} (marked imported), ROOT/AGENT/TASK/seed_N:"
+    )
+    print(format_imported(written))
     return 0
 
 

@@ -50,6 +50,7 @@ __all__ = [
     "CurvesError",
     "curves_from_records",
     "curves_from_reference",
+    "format_imported",
     "import_curves",
     "read_curves",
     "write_curves",
@@ -272,6 +273,29 @@ def import_curves(csv_path: str | Path, root: str | Path, provenance: Mapping[st
             _write_imported(RunRecord(path), key, curves[key], origin)
         written.append(path)
     return written
+
+
+def format_imported(run_dirs: Iterable[str | Path]) -> str:
+    """What an import wrote, a line per agent and task: the seeds of ``ROOT/AGENT/TASK/seed_N``.
+
+    >>> print(format_imported(["r/DrQ-v2/cheetah-run/seed_2", "r/DrQ-v2/cheetah-run/seed_1",
+    ...                        "r/DrQ-v2/walker-walk/seed_1"]))
+    DrQ-v2 (2 tasks, 3 runs):
+      cheetah-run: seeds 1 2
+      walker-walk: seeds 1
+    """
+    seeds: dict[str, dict[str, list[int]]] = defaultdict(lambda: defaultdict(list))
+    for run_dir in run_dirs:
+        path = Path(run_dir)
+        seeds[path.parent.parent.name][path.parent.name].append(int(path.name.removeprefix("seed_")))
+    lines = []
+    for agent in sorted(seeds):
+        tasks = seeds[agent]
+        runs = sum(len(v) for v in tasks.values())
+        lines.append(f"{agent} ({len(tasks)} task{'s' if len(tasks) != 1 else ''}, {runs} runs):")
+        for task in sorted(tasks):
+            lines.append(f"  {task}: seeds {' '.join(str(n) for n in sorted(tasks[task]))}")
+    return "\n".join(lines)
 
 
 def _write_imported(
