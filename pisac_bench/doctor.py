@@ -16,6 +16,7 @@ import platform
 import shutil
 import subprocess
 from dataclasses import asdict, dataclass
+from importlib import metadata
 from typing import Any
 
 __all__ = [
@@ -27,6 +28,7 @@ __all__ = [
     "doctor_checks",
     "format_checks",
     "gl_info",
+    "package_versions",
 ]
 
 #: OpenGL renderers that are Mesa's CPU rasterizers, not a GPU.
@@ -56,6 +58,17 @@ def cpu_label(compute: dict[str, Any]) -> str | None:
     if not compute.get("cpu"):
         return None
     return f"{compute['cpu']} ({compute.get('cpu_capability')})"
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that produce the numbers."""
+    out = {"python": platform.python_version()}
+    for name in ("pisac-bench", "torch", "numpy", "gymnasium", "dm-control", "mujoco"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 
 
 def compute_info(device: str) -> dict[str, Any]:

@@ -44,7 +44,7 @@ import numpy as np
 
 from pisac_bench import seeding
 from pisac_bench.agents.device import torch_threads
-from pisac_bench.doctor import compute_info
+from pisac_bench.doctor import compute_info, package_versions
 from pisac_bench.harness.evaluation.run_evals import RunEvaluator
 from pisac_bench.harness.records.run_lock import own_run_dir
 from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
@@ -53,7 +53,7 @@ from pisac_bench.harness.run.checkpoint import METRIC_COUNTERS, LoopState
 from pisac_bench.harness.run.config import RunConfig, resolve_run
 from pisac_bench.harness.run.plan import env_kwargs
 from pisac_bench.harness.run.schedule import EvalSchedule, agent_steps_to_env_steps
-from pisac_bench.harness.run.setup import package_versions, summary_record
+from pisac_bench.harness.run.setup import summary_record
 from pisac_bench.numerics import numerics_record
 from pisac_bench.tasks import DEFAULT_PROTOCOL, TASKS, protocol_record
 from pisac_bench.validation import positive_int

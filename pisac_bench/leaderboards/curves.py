@@ -30,11 +30,11 @@ from typing import Any, cast
 
 import numpy as np
 
+from pisac_bench.doctor import package_versions
 from pisac_bench.harness.records.run_lock import own_run_dir
 from pisac_bench.harness.records.run_record import RunRecord, RunRecordError, find_runs
 from pisac_bench.harness.records.storage import atomic_write_text, writing
 from pisac_bench.harness.records.types import ConfigRecord, EvalEntry, RunSummary
-from pisac_bench.harness.run.setup import package_versions
 from pisac_bench.tasks import (
     DEFAULT_PROTOCOL,
     MILESTONES_ENV_STEPS,

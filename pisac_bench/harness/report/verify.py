@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.doctor import cpu_label
+from pisac_bench.doctor import cpu_label, package_versions
 from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
 from pisac_bench.harness.records.types import EvalEntry
 from pisac_bench.harness.run.config import RunConfig
 from pisac_bench.harness.run.interrupt import sigint_stops_at_once
-from pisac_bench.harness.run.setup import EnvFactory, package_versions
+from pisac_bench.harness.run.setup import EnvFactory
 from pisac_bench.numerics import numerics_differences
 
 __all__ = [

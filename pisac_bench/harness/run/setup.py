@@ -11,7 +11,6 @@ import dataclasses
 import platform
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Protocol, cast
 
@@ -19,7 +18,7 @@ import numpy as np
 
 from pisac_bench.agents.context import RunContext, RunProtocol
 from pisac_bench.agents.device import torch_threads
-from pisac_bench.doctor import compute_info, gl_info
+from pisac_bench.doctor import compute_info, gl_info, package_versions
 from pisac_bench.harness.evaluation.run_evals import RunEvaluator
 from pisac_bench.harness.records.types import ConfigRecord, EvalEntry, RunSummary
 from pisac_bench.harness.run.agent_setup import (
@@ -44,7 +43,6 @@ __all__ = [
     "build_run",
     "config_record",
     "default_env_factory",
-    "package_versions",
     "run_protocol",
     "run_summary",
     "summary_record",
@@ -88,17 +86,6 @@ class HarnessEnv(Protocol):
 
 #: Builds an env as :func:`pisac_bench.wrappers.make_env` does: ``(task, *, obs, seed, **overrides)``.
 EnvFactory = Callable[..., HarnessEnv]
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of the packages that produce the numbers."""
-    out = {"python": platform.python_version()}
-    for name in ("pisac-bench", "torch", "numpy", "gymnasium", "dm-control", "mujoco"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
 
 
 @dataclass
