@@ -309,7 +309,7 @@ def run_sweep(
     if backend == "local":
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        if workers > 1:  # share the cores: oversubscribed torch threads spin (measured 13x slower)
+        if workers > 1:  # share the cores: oversubscribed torch threads spin and stall each other
             share = max(1, (os.cpu_count() or 1) // workers)
             plan = [
                 (c if c.torch_threads else dataclasses.replace(c, torch_threads=share), d)
