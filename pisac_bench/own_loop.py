@@ -52,6 +52,7 @@ from pisac_bench.harness.records.types import ConfigRecord, EvalEntry, RunSummar
 from pisac_bench.harness.run.checkpoint import METRIC_COUNTERS, LoopState
 from pisac_bench.harness.run.config import RunConfig, resolve_run
 from pisac_bench.harness.run.plan import env_kwargs
+from pisac_bench.harness.run.progress import ProgressReporter, RunClock, progress_mode
 from pisac_bench.harness.run.schedule import EvalSchedule, agent_steps_to_env_steps
 from pisac_bench.harness.run.setup import summary_record
 from pisac_bench.numerics import numerics_record
@@ -122,6 +123,8 @@ class OwnLoopRun:
             the record's ``compute`` is the machine that evaluated.
         env_factory: builds the envs as :func:`pisac_bench.wrappers.make_env` does (the default;
             tests pass fakes).
+        progress: after each evaluation, a tqdm bar (``"bar"``), a line on stderr (``"lines"``) or
+            nothing (``"off"``); default: the bar on a terminal, else lines, as ``train`` reports.
 
     Raises:
         ValueError: an unknown task or obs kind, a bad count, no code reference.
@@ -146,6 +149,7 @@ class OwnLoopRun:
         protocol: str = DEFAULT_PROTOCOL,
         device: str = "not stated",
         env_factory: Callable[..., Any] | None = None,
+        progress: bool | str | None = None,
     ) -> None:
         from pisac_bench.wrappers import make_env
 
@@ -203,6 +207,9 @@ class OwnLoopRun:
         self._eval_s = 0.0
         self._closed = False
         self._evaluator: RunEvaluator | None = None
+        self._progress_mode = progress_mode(progress)
+        self._progress: ProgressReporter | None = None
+        self._progress_env_steps = 0
         self._stack = contextlib.ExitStack()
         if self.record.exists():
             raise RunRecordError(
@@ -307,6 +314,7 @@ class OwnLoopRun:
         self._evals.append(entry)
         self.record.write_evals(self._evals)
         self._write_summary("running")
+        self._report(env_steps, entry["mean_return"])
         return entry["mean_return"]
 
     def log_metrics(
@@ -353,6 +361,8 @@ class OwnLoopRun:
             return
         self._closed = True
         try:
+            if self._progress is not None:
+                self._progress.close()
             if self._evaluator is not None:
                 self._evaluator.close()
         finally:
@@ -372,6 +382,15 @@ class OwnLoopRun:
         self.fail(f"the loop raised {type(error).__name__}: {error}")
 
     # Internals.
+    def _report(self, env_steps: int, mean_return: float) -> None:
+        if self._progress is None:
+            name = f"{self.config.agent} {self.config.task} seed {self.config.seed}"
+            budget = self.config.budget_env_steps
+            self._progress = ProgressReporter(self._progress_mode, name, budget, 0)
+        self._progress.advance(env_steps - self._progress_env_steps)
+        self._progress_env_steps = env_steps
+        self._progress.evaluated(env_steps, mean_return, RunClock(None), None)
+
     def _due_left(self) -> bool:
         return len(self._evals) < len(self.eval_points_env_steps)
 

@@ -204,6 +204,24 @@ def test_an_exception_in_the_loop_fails_the_record_with_its_reason(tmp_path):
     assert len(record.evals()) == 1
 
 
+def test_each_evaluation_reports_progress_as_train_does(tmp_path, capsys):
+    with OwnLoop(
+        "fixed", "cartpole-swingup", root=tmp_path, budget_env_steps=2000, progress="lines"
+    ) as run:
+        _loop(run, 2000)
+    lines = capsys.readouterr().err.splitlines()
+    returns = [e["mean_return"] for e in RunRecord(run.run_dir).evals()]
+    assert lines == [
+        f"fixed cartpole-swingup seed 0: {steps:,}/2,000 env steps ({share}%), eval return {mean:.1f}"
+        for steps, share, mean in zip((0, 1000, 2000), (0, 50, 100), returns, strict=True)
+    ]
+    with OwnLoop(
+        "fixed", "cartpole-swingup", root=tmp_path / "quiet", budget_env_steps=1000, progress="off"
+    ) as run:
+        _loop(run, 1000)
+    assert capsys.readouterr().err == ""
+
+
 def test_vectorised_envs_get_their_own_seeds(tmp_path):
     run = OwnLoop("fixed", "cartpole-swingup", root=tmp_path, budget_env_steps=1000)
     first_obs = [fn().reset()[0].tolist() for fn in run.env_fns(3)]
