@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import html
 from collections.abc import Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -159,40 +160,6 @@ def render_markdown(data: dict[str, Any], *, per_seed: bool = False) -> str:
     return "\n".join(out) + "\n"
 
 
-_SORT_SCRIPT = """
-document.querySelectorAll("table.sortable").forEach(function (table) {
-  table.querySelectorAll("th").forEach(function (th, column) {
-    th.addEventListener("click", function () {
-      var body = table.tBodies[0];
-      var rows = Array.prototype.slice.call(body.rows);
-      var ascending = th.getAttribute("data-order") !== "ascending";
-      rows.sort(function (a, b) {
-        var x = a.cells[column].getAttribute("data-sort"), y = b.cells[column].getAttribute("data-sort");
-        var nx = parseFloat(x), ny = parseFloat(y);
-        var cmp = (isNaN(nx) || isNaN(ny)) ? String(x).localeCompare(String(y)) : nx - ny;
-        return ascending ? cmp : -cmp;
-      });
-      rows.forEach(function (row) { body.appendChild(row); });
-      table.querySelectorAll("th").forEach(function (other) { other.removeAttribute("data-order"); });
-      th.setAttribute("data-order", ascending ? "ascending" : "descending");
-    });
-  });
-});
-// A link can ask for a sorted table: page.html?sort=cheetah-run&order=descending
-(function () {
-  var params = new URLSearchParams(window.location.search);
-  var column = params.get("sort");
-  if (!column) { return; }
-  document.querySelectorAll("table.sortable th").forEach(function (th) {
-    if (th.textContent === column) {
-      th.click();
-      if (params.get("order") === "descending") { th.click(); }
-    }
-  });
-})();
-"""
-
-
 def _html_table(data: dict[str, Any], budget: int) -> str:
     tasks, rows = table_rows(data, budget)
     head = "".join(f"<th>{html.escape(t)}</th>" for t in ["agent", *tasks])
@@ -301,18 +268,9 @@ def sns_palette(n: int) -> list[Any]:
     return list(sns.color_palette("colorblind", n))
 
 
-#: The page's style sheet.
-_PAGE_STYLE = """
-body { font-family: sans-serif; margin: 2em; }
-table { border-collapse: collapse; margin-bottom: 1.5em; font-size: 0.9em; }
-th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }
-th { cursor: pointer; background: #f0f0f0; }
-td:first-child, th:first-child { text-align: left; }
-th[data-order=ascending]::after { content: " \\25B2"; }
-th[data-order=descending]::after { content: " \\25BC"; }
-figure { display: inline-block; margin: 0 1em 1em 0; }
-img { max-width: 640px; }
-"""
+def _page_asset(name: str) -> str:
+    """A file of the page (``page/sort.js``, ``page/style.css``), shipped with the package."""
+    return resources.files("pisac_bench.leaderboards").joinpath(f"page/{name}").read_text()
 
 
 def render_html(
@@ -357,7 +315,8 @@ def render_html(
 <head>
 <meta charset="utf-8">
 <title>{html.escape(title)}</title>
-<style>{_PAGE_STYLE}</style>
+<style>
+{_page_asset("style.css")}</style>
 </head>
 <body>
 <h1>{html.escape(title)}</h1>
@@ -367,7 +326,8 @@ in environment steps. Click a column header to sort (or link to <code>?sort=TASK
 {"".join(sections)}
 {figures}
 <h2>Sources</h2><ul>{sources}</ul>
-<script>{_SORT_SCRIPT}</script>
+<script>
+{_page_asset("sort.js")}</script>
 </body>
 </html>
 """
