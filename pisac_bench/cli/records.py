@@ -21,9 +21,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
         "protocol_statement": args.protocol_statement,
     }
     written = import_curves(args.csv, args.root, provenance)
-    print(
-        f"{len(written)} run records imported under {args.root} (marked imported), ROOT/AGENT/TASK/seed_N:"
-    )
+    print(f"{len(written)} run records imported under {args.root} (marked imported), by agent and task:")
     print(format_imported(written))
     return 0
 

@@ -292,7 +292,8 @@ def format_imported(run_dirs: Iterable[str | Path]) -> str:
     for agent in sorted(seeds):
         tasks = seeds[agent]
         runs = sum(len(v) for v in tasks.values())
-        lines.append(f"{agent} ({len(tasks)} task{'s' if len(tasks) != 1 else ''}, {runs} runs):")
+        plural = {"task": "s" if len(tasks) != 1 else "", "run": "s" if runs != 1 else ""}
+        lines.append(f"{agent} ({len(tasks)} task{plural['task']}, {runs} run{plural['run']}):")
         for task in sorted(tasks):
             lines.append(f"  {task}: seeds {' '.join(str(n) for n in sorted(tasks[task]))}")
     return "\n".join(lines)

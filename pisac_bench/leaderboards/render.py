@@ -4,7 +4,7 @@ Tables: one per budget (100k, 500k env steps), one row per agent (reported agent
 source), one column per task, cells ``mean ± std (n)``. Numbers print as given: integers (the
 published tables) without decimals, measured means with one.
 
-The HTML page holds the same tables, sortable by clicking a header (inline script, no network), and
+The HTML page holds the same tables, sortable by clicking a header (the script and style sheet of ``page/``, inlined: no network), and
 PNG plots written beside it: aggregate IQM, mean, median and optimality gap with 95% bootstrap CIs,
 and performance profiles (rliable), over the tasks every plotted agent has; learning curves where run
 records are given.
