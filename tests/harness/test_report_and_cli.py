@@ -69,6 +69,8 @@ def test_report_table_and_curves(runs_root, tmp_path):
     assert cell["std"] == pytest.approx(np.std(list(cell["scores"].values()), ddof=1))
     text = format_report(runs)
     assert "| cartpole-swingup |" in text and "816 ± 72" in text and "(n=2)" in text
+    away = (cell["mean"] - 816) / 72  # the paper's PI-SAC at 100k env steps, in its std
+    assert f"816 ± 72 ({away:+.2f} std)" in text
     assert "(off-protocol)" in text  # 2 evaluation episodes, not 10
     (png,) = plot_learning_curves(runs, tmp_path)
     assert png.name == "cartpole-swingup.png" and png.stat().st_size > 10_000

@@ -18,7 +18,7 @@ from pisac_bench.harness.report.runs import RunData
 from pisac_bench.stats import format_mean_std, mean_std
 from pisac_bench.tasks import DEFAULT_PROTOCOL, MILESTONES_ENV_STEPS
 
-__all__ = ["format_report", "milestone_rows"]
+__all__ = ["format_report", "milestone_rows", "paper_std_away"]
 
 
 def milestone_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
@@ -55,8 +55,24 @@ def _cell(cell: dict[str, Any]) -> str:
     return f"{format_mean_std(cell['mean'], cell['std'], decimals=0)} (n={cell['n']})"
 
 
-def _paper(score: tuple[float, float] | None) -> str:
-    return "-" if score is None else format_mean_std(*score)
+def paper_std_away(mean: float, paper: tuple[float, float]) -> float | None:
+    """How far a mean lies from the paper's ``(mean, std)``, in the paper's std (None where it is 0).
+
+    >>> round(paper_std_away(783.2, (816.0, 72.0)), 2)
+    -0.46
+    >>> paper_std_away(1000.0, (1000.0, 0.0)) is None
+    True
+    """
+    return (mean - paper[0]) / paper[1] if paper[1] > 0 else None
+
+
+def _paper(score: tuple[float, float] | None, cell: dict[str, Any]) -> str:
+    if score is None:
+        return "-"
+    text = format_mean_std(*score)
+    if cell["n"] and (away := paper_std_away(cell["mean"], score)) is not None:
+        text += f" ({away:+.2f} std)"
+    return text
 
 
 def _random_cell(returns: Sequence[float] | None) -> str:
@@ -87,14 +103,16 @@ def format_report(
         name = row["agent"] + (" (off-protocol)" if row["off_protocol"] else "")
         line = (
             f"| {name} | {row['task']} | {_cell(row['100000'])} | {_cell(row['500000'])} | "
-            f"{_paper(row['paper_pisac']['100000'])} | {_paper(row['paper_pisac']['500000'])} |"
+            f"{_paper(row['paper_pisac']['100000'], row['100000'])} | "
+            f"{_paper(row['paper_pisac']['500000'], row['500000'])} |"
         )
         if random_returns is not None:
             line += f" {_random_cell(random_returns.get(row['task']))} |"
         lines.append(line)
     lines.append("")
     lines.append(
-        "Scores: mean return of the evaluation episodes (protocol: 10) at exactly that env step; mean ± std (ddof=1) over seeds."
+        "Scores: mean return of the evaluation episodes (protocol: 10) at exactly that env step; mean ± std (ddof=1) over seeds. "
+        "In brackets beside the paper's PI-SAC: the row's mean minus the paper's, in the paper's std."
     )
     if references:
         lines += ["", "Reported scores (reference entries), mean ± std over their seeds:"]
