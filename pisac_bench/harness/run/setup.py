@@ -40,6 +40,7 @@ __all__ = [
     "EnvFactory",
     "HarnessEnv",
     "Run",
+    "RunState",
     "build_run",
     "config_record",
     "default_env_factory",
@@ -89,10 +90,23 @@ EnvFactory = Callable[..., HarnessEnv]
 
 
 @dataclass
-class Run:
-    """One run's objects, built from its plan by :func:`build_run`; the train loop drives them.
+class RunState:
+    """What changes as a run goes: its counters, evaluations, context and transfer source."""
 
-    ``loop``, ``evals``, ``context`` and ``transfer`` are the run's state; the rest is built once.
+    loop: LoopState
+    context: RunContext
+    """What the agent is told of the run (its ``bind_run_context``); follows ``loop``."""
+    evals: list[EvalEntry] = field(default_factory=list)
+    transfer: dict[str, Any] | None = None
+    """The source of a frozen representation (``--init-representation``), once loaded."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run's objects, built once from its plan by :func:`build_run`, and its :class:`RunState`.
+
+    The train loop drives the objects and changes only ``state`` (a resume replaces its counters
+    and evaluations with the checkpoint's).
     """
 
     plan: RunPlan
@@ -103,13 +117,8 @@ class Run:
     buffer: ReplayBuffer
     evaluator: RunEvaluator
     action_rng: np.random.Generator
-    loop: LoopState
     prefetcher: BatchPrefetcher
-    context: RunContext
-    """What the agent is told of the run (its ``bind_run_context``); follows ``loop``."""
-    evals: list[EvalEntry] = field(default_factory=list)
-    transfer: dict[str, Any] | None = None
-    """The source of a frozen representation (``--init-representation``), once loaded."""
+    state: RunState
 
     @property
     def config(self) -> RunConfig:
@@ -205,9 +214,8 @@ def _assemble(plan: RunPlan, run_dir: Path, env: HarnessEnv, env_factory: EnvFac
         buffer=buffer,
         evaluator=evaluator,
         action_rng=np.random.default_rng(plan.train_env_seed + 1),
-        loop=loop,
         prefetcher=BatchPrefetcher(buffer, built.batch_size, built.window_agent_steps, built.device),
-        context=RunContext(run_protocol(resolved), loop),
+        state=RunState(loop=loop, context=RunContext(run_protocol(resolved), loop)),
     )
 
 
@@ -263,15 +271,17 @@ def config_record(run: Run) -> ConfigRecord:
         "numerics": numerics_record(config.numerics),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
     }
-    if run.transfer is not None:
-        record["init_representation"] = run.transfer
+    if run.state.transfer is not None:
+        record["init_representation"] = run.state.transfer
     return record
 
 
 def run_summary(run: Run, status: str, timing: dict[str, Any], reason: str | None = None) -> RunSummary:
     """``summary.json`` of a run now; ``timing`` is :meth:`RunClock.summary_fields`."""
     off_protocol = bool(run.resolved.off_protocol_reasons)
-    return summary_record(run.config, run.loop, run.evals, off_protocol, timing, status, reason)
+    return summary_record(
+        run.config, run.state.loop, run.state.evals, off_protocol, timing, status, reason
+    )
 
 
 def summary_record(

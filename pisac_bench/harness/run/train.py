@@ -72,7 +72,9 @@ class _Session:
     def __init__(self, run: Run, record: RunRecord, metrics: MetricWriter, mode: str) -> None:
         self.run, self.record, self.metrics = run, record, metrics
         self.clock = RunClock(run.config.max_wall_s)
-        self.reporter = ProgressReporter(mode, run.name, run.config.budget_env_steps, run.loop.env_steps)
+        self.reporter = ProgressReporter(
+            mode, run.name, run.config.budget_env_steps, run.state.loop.env_steps
+        )
         self.saved_at_env_steps = -1
         self.stop = StopRequest()
 
@@ -82,29 +84,29 @@ class _Session:
     def updates(self, count: int, pretrain: bool) -> None:
         """``count`` updates (or pre-training steps), each batch drawn while the previous trains."""
         run = self.run
-        run.context.set_phase("pretraining" if pretrain else "training")
+        run.state.context.set_phase("pretraining" if pretrain else "training")
         for batch in run.prefetcher.batches(count):
             metrics = checked_update(run.built.agent, batch, pretrain=pretrain, read=False)
-            run.loop.pretrain_updates += int(pretrain)
-            run.loop.updates += int(not pretrain)
-            self.metrics.add(metrics, run.loop.counters)
+            run.state.loop.pretrain_updates += int(pretrain)
+            run.state.loop.updates += int(not pretrain)
+            self.metrics.add(metrics, run.state.loop.counters)
 
     def evaluate(self) -> None:
         run, started = self.run, time.perf_counter()
-        phase = run.context.phase
-        run.context.set_phase("evaluation")
+        phase = run.state.context.phase
+        run.state.context.set_phase("evaluation")
         try:
-            entry = run.evaluator.evaluate(run.built.agent, run.env.action_space, run.loop)
+            entry = run.evaluator.evaluate(run.built.agent, run.env.action_space, run.state.loop)
         finally:
-            run.context.set_phase(phase)
+            run.state.context.set_phase(phase)
             self.clock.add_eval(time.perf_counter() - started)
-        run.evals.append(entry)
-        run.loop.evals_done += 1
-        loop = run.loop
+        run.state.evals.append(entry)
+        run.state.loop.evals_done += 1
+        loop = run.state.loop
         left_s = self.clock.left_s(*run.schedule.remaining(loop.env_steps, loop.agent_steps))
         # The line before the record, so that a line exists for each evaluation saved.
         self.reporter.evaluated(loop.env_steps, entry["mean_return"], self.clock, left_s)
-        self.record.write_evals(run.evals)
+        self.record.write_evals(run.state.evals)
         self.metrics.scalar("eval/mean_return", entry["mean_return"], loop.env_steps)
 
     def checkpoint(self) -> None:
@@ -114,27 +116,32 @@ class _Session:
         checkpoint that failed hold at most what a resume rewinds and recomputes.
         """
         run = self.run
-        self.metrics.flush(run.loop.counters())
-        self.record.write_evals(run.evals)
+        self.metrics.flush(run.state.loop.counters())
+        self.record.write_evals(run.state.evals)
         self.record.write_metrics(self.metrics.lines)
         save_run(
-            self.record.checkpoint_dir, run.loop, run.built.agent, run.buffer, run.env, run.action_rng
+            self.record.checkpoint_dir,
+            run.state.loop,
+            run.built.agent,
+            run.buffer,
+            run.env,
+            run.action_rng,
         )
         if self.record.sink is not None:  # a store's run: upload and commit it (the fence)
             self.record.sink.push_checkpoint(self.record.checkpoint_dir)
-        self.saved_at_env_steps = run.loop.env_steps
+        self.saved_at_env_steps = run.state.loop.env_steps
         self.record.write_summary(self.summary("running"))
 
     def agent_step(self, obs: Any) -> tuple[Any, bool]:
         """Act, step, store, then pre-train (once) or update; evaluate at a schedule point."""
-        run, loop = self.run, self.run.loop
+        run, loop = self.run, self.run.state.loop
         collect = run.resolved.initial_collect_agent_steps
         started = time.perf_counter()
         if loop.agent_steps < collect:
-            run.context.set_phase("collection")
+            run.state.context.set_phase("collection")
             action = run.random_action()
         else:
-            run.context.set_phase("training")
+            run.state.context.set_phase("training")
             action = checked_act(run.built.agent, obs, explore=True, action_space=run.env.action_space)
         obs, reward, terminated, truncated, info = run.env.step(action)
         run.buffer.add_step(action, float(reward), terminated, obs)
@@ -153,7 +160,7 @@ class _Session:
 
     def loop(self) -> str | None:
         """Train to the budget or the wall-time limit; returns the reason of a stop, or None."""
-        run, loop = self.run, self.run.loop
+        run, loop = self.run, self.run.state.loop
         budget = run.config.budget_env_steps
         if loop.evals_done == 0:
             self.evaluate()
@@ -190,7 +197,7 @@ class _Session:
 
     def fail(self, reason: str) -> TrainingFailed:
         """Record the run as failed, with the traceback being handled, and the error to raise."""
-        self.record.write_evals(self.run.evals)
+        self.record.write_evals(self.run.state.evals)
         path = self.record.write_traceback(traceback.format_exc())
         self.record.write_summary(self.summary("failed", reason))
         return TrainingFailed(f"{reason} (traceback in {path})")
@@ -205,24 +212,24 @@ def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Sessio
     lines: list[dict[str, Any]] = []
     if run.config.init_representation is not None:
         if resume.action in ("resume", "extend"):
-            run.transfer = record.config().get("init_representation")
+            run.state.transfer = record.config().get("init_representation")
         else:
-            run.transfer = load_source_representation(run.config, run.built.agent)
+            run.state.transfer = load_source_representation(run.config, run.built.agent)
     if resume.action in ("resume", "extend"):
         check_same_device_type(record, run.built.device)
-        run.loop = restore_run(
+        run.state.loop = restore_run(
             record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
         )
-        run.evals = [e for e in record.evals() if e["env_steps"] <= run.loop.env_steps]
-        run.context.follow(run.loop)
-        lines = record.metrics_through(run.loop.updates, run.loop.pretrain_updates)
+        run.state.evals = [e for e in record.evals() if e["env_steps"] <= run.state.loop.env_steps]
+        run.state.context.follow(run.state.loop)
+        lines = record.metrics_through(run.state.loop.updates, run.state.loop.pretrain_updates)
         recorded = record.config().get("torch_threads") if record.exists() else None
         threads = thread_change_warning(recorded, torch_threads())
         if threads is not None:
             print(f"warning: {record.dir}: {threads}", file=sys.stderr)
     _check_space_for_next_checkpoint(run, record.dir)
-    run.context.set_phase(_phase_at(run))
-    checked_bind(run.built.agent, run.context)
+    run.state.context.set_phase(_phase_at(run))
+    checked_bind(run.built.agent, run.state.context)
     tensorboard = record.dir / "tensorboard" if run.config.tensorboard else None
     metrics = MetricWriter(run.config.agent, run.config.metrics_every_updates, lines, tensorboard)
     if resume.warning is not None:
@@ -240,7 +247,7 @@ def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Sessio
 def _phase_at(run: Run) -> str:
     """The phase a run (fresh or resumed) is in before its next agent step."""
     collect = run.resolved.initial_collect_agent_steps
-    return "collection" if run.loop.agent_steps < collect else "training"
+    return "collection" if run.state.loop.agent_steps < collect else "training"
 
 
 def _train_to_end(session: _Session) -> str | None:
@@ -278,7 +285,7 @@ def _where(error: BaseException) -> str:
 
 def _check_space_for_next_checkpoint(run: Run, run_dir: Path) -> None:
     """Refuse to start where the next checkpoint (estimated from the run's sizes) cannot fit."""
-    config, loop = run.config, run.loop
+    config, loop = run.config, run.state.loop
     episode_env_steps = int(WRAPPER_SETTINGS["episode_env_steps"])
     target_env_steps = min(max(loop.next_checkpoint_env_steps, loop.env_steps), config.budget_env_steps)
     action_repeat = run.resolved.action_repeat
@@ -355,7 +362,7 @@ def _train_owned(
             session = _open(run, record, resume, mode)
             with stop_at_episode_end_on_sigint(session.stop, run.name):
                 stopped = _train_to_end(session)
-            record.write_evals(run.evals)
+            record.write_evals(run.state.evals)
             record.write_metrics(session.metrics.lines)
             summary = session.summary("running" if stopped else "finished", stopped)
             if stopped is None:
