@@ -52,7 +52,7 @@ from pisac_bench.harness.records.types import ConfigRecord, EvalEntry, RunSummar
 from pisac_bench.harness.run.checkpoint import METRIC_COUNTERS, LoopState
 from pisac_bench.harness.run.config import RunConfig, resolve_run
 from pisac_bench.harness.run.plan import env_kwargs
-from pisac_bench.harness.run.progress import ProgressReporter, RunClock, progress_mode
+from pisac_bench.harness.run.progress import ProgressReporter, progress_mode
 from pisac_bench.harness.run.schedule import EvalSchedule, agent_steps_to_env_steps
 from pisac_bench.harness.run.setup import summary_record
 from pisac_bench.numerics import numerics_record
@@ -209,7 +209,6 @@ class OwnLoopRun:
         self._evaluator: RunEvaluator | None = None
         self._progress_mode = progress_mode(progress)
         self._progress: ProgressReporter | None = None
-        self._progress_env_steps = 0
         self._stack = contextlib.ExitStack()
         if self.record.exists():
             raise RunRecordError(
@@ -387,9 +386,7 @@ class OwnLoopRun:
             name = f"{self.config.agent} {self.config.task} seed {self.config.seed}"
             budget = self.config.budget_env_steps
             self._progress = ProgressReporter(self._progress_mode, name, budget, 0)
-        self._progress.advance(env_steps - self._progress_env_steps)
-        self._progress_env_steps = env_steps
-        self._progress.evaluated(env_steps, mean_return, RunClock(None), None)
+        self._progress.evaluated(env_steps, mean_return, None, None)
 
     def _due_left(self) -> bool:
         return len(self._evals) < len(self.eval_points_env_steps)

@@ -292,8 +292,9 @@ def format_imported(run_dirs: Iterable[str | Path]) -> str:
     for agent in sorted(seeds):
         tasks = seeds[agent]
         runs = sum(len(v) for v in tasks.values())
-        plural = {"task": "s" if len(tasks) != 1 else "", "run": "s" if runs != 1 else ""}
-        lines.append(f"{agent} ({len(tasks)} task{plural['task']}, {runs} run{plural['run']}):")
+        lines.append(
+            f"{agent} ({len(tasks)} task{'s' * (len(tasks) != 1)}, {runs} run{'s' * (runs != 1)}):"
+        )
         for task in sorted(tasks):
             lines.append(f"  {task}: seeds {' '.join(str(n) for n in sorted(tasks[task]))}")
     return "\n".join(lines)

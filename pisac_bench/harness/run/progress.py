@@ -208,6 +208,8 @@ class ProgressReporter:
         from tqdm import tqdm
 
         self.mode, self.name, self.budget_env_steps = mode, name, budget_env_steps
+        self.env_steps = env_steps
+        """Env steps the bar has reached."""
         self._bar = tqdm(
             total=budget_env_steps,
             initial=env_steps,
@@ -220,18 +222,32 @@ class ProgressReporter:
 
     def advance(self, env_steps: int) -> None:
         """The run took ``env_steps`` more env steps."""
+        self.env_steps += env_steps
         self._bar.update(env_steps)
 
     def evaluated(
-        self, env_steps: int, mean_return: float, clock: RunClock, left_s: float | None
+        self,
+        env_steps: int,
+        mean_return: float,
+        train_agent_steps_per_s: float | None,
+        left_s: float | None,
     ) -> None:
-        """An evaluation at ``env_steps`` gave ``mean_return``."""
-        rate = clock.train_agent_steps_per_s()
+        """An evaluation at ``env_steps`` gave ``mean_return`` (a rate of None: none to show).
+
+        A bar behind ``env_steps`` (a loop that reports only its evaluations) moves up to it.
+        """
+        if env_steps > self.env_steps:
+            self.advance(env_steps - self.env_steps)
         if self.mode == "lines":
-            line = progress_line(self.name, env_steps, self.budget_env_steps, mean_return, rate, left_s)
+            line = progress_line(
+                self.name, env_steps, self.budget_env_steps, mean_return, train_agent_steps_per_s, left_s
+            )
             print(line, file=sys.stderr, flush=True)
         self._bar.set_postfix(
-            {"agent steps/s": f"{rate or 0.0:.1f}", "eval return": f"{mean_return:.1f}"}
+            {
+                "agent steps/s": f"{train_agent_steps_per_s or 0.0:.1f}",
+                "eval return": f"{mean_return:.1f}",
+            }
         )
 
     def close(self) -> None:

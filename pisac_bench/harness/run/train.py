@@ -105,7 +105,9 @@ class _Session:
         loop = run.state.loop
         left_s = self.clock.left_s(*run.schedule.remaining(loop.env_steps, loop.agent_steps))
         # The line before the record, so that a line exists for each evaluation saved.
-        self.reporter.evaluated(loop.env_steps, entry["mean_return"], self.clock, left_s)
+        self.reporter.evaluated(
+            loop.env_steps, entry["mean_return"], self.clock.train_agent_steps_per_s(), left_s
+        )
         self.record.write_evals(run.state.evals)
         self.metrics.scalar("eval/mean_return", entry["mean_return"], loop.env_steps)
 
