@@ -38,6 +38,7 @@ PIXELS = RunConfig(
     eval_workers=0,
     checkpoint_every_env_steps=1000,
     agent_config={"batch_size": 8},
+    torch_threads=1,  # the subprocess and this one alike, whatever a fresh process would get
 )
 
 

@@ -173,16 +173,7 @@ def test_budget_can_be_extended(tmp_path):
     assert json.loads((run_dir / "config.json").read_text())["config"]["budget_env_steps"] == 4000
 
 
-@pytest.fixture
-def restore_torch_threads():
-    import torch
-
-    threads = torch.get_num_threads()
-    yield
-    torch.set_num_threads(threads)
-
-
-def test_resuming_with_another_thread_count_warns(tmp_path, capsys, restore_torch_threads):
+def test_resuming_with_another_thread_count_warns(tmp_path, capsys):
     run_dir = tmp_path / "run"
     train(_config(budget_env_steps=2000, torch_threads=1), run_dir)
     train(_config(budget_env_steps=3000, torch_threads=1), run_dir)
@@ -192,6 +183,18 @@ def test_resuming_with_another_thread_count_warns(tmp_path, capsys, restore_torc
     assert "trained with 1 torch thread(s) and continues with 2" in err
     assert "--torch-threads 1" in err
     assert summary["status"] == "finished" and summary["env_steps"] == 4000
+
+
+def test_a_runs_thread_count_holds_for_the_run_only(tmp_path):
+    import torch
+
+    before = torch.get_num_threads()
+    wanted = 2 if before == 1 else 1
+    summary = train(_config(budget_env_steps=1000, torch_threads=wanted), tmp_path / "run")
+    recorded = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert recorded["torch_threads"] == wanted, "the run trained with its own count"
+    assert summary["status"] == "finished"
+    assert torch.get_num_threads() == before, "and the caller got its count back"
 
 
 def test_a_finished_run_without_its_checkpoint_is_extended_from_scratch(tmp_path, capsys):

@@ -125,7 +125,7 @@ class RunConfig:
     torch_threads: int | None = None
     """torch intra-op threads; not given: torch's default (one per core). Give each of several
     concurrent runs on one machine its share (cores / runs): oversubscribed threads spin and slow
-    every run down."""
+    every run down. It holds while :func:`train` runs; the caller's count is back afterwards."""
     tensorboard: bool = False
     """Also log metrics and evaluations to run_dir/tensorboard (needs the tensorboard package)."""
     max_wall_s: float | None = None

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from pisac_bench.agents.checks import AgentError, checked_act, checked_bind, checked_update
-from pisac_bench.agents.device import torch_threads, tune_cpu_allocator
+from pisac_bench.agents.device import torch_threads, torch_threads_while, tune_cpu_allocator
 from pisac_bench.harness.records.run_lock import own_run_dir
 from pisac_bench.harness.records.run_record import MetricWriter, RunRecord
 from pisac_bench.harness.records.storage import StorageError, check_free_space, storage_error
@@ -356,9 +356,14 @@ def _train_owned(
     """:func:`train` once the run directory is this process's."""
     config = plan.config
     tune_cpu_allocator()
-    if config.torch_threads is not None:
-        torch_threads(positive_int(config.torch_threads, "torch_threads"))
-    with run_kernels(config.numerics):
+    # The run's thread count holds for the run only: a caller's own torch work (a notebook, the
+    # next test) gets its count back, as it gets its kernels back from run_kernels.
+    threads = (
+        torch_threads_while(positive_int(config.torch_threads, "torch_threads"))
+        if config.torch_threads is not None
+        else contextlib.nullcontext()
+    )
+    with threads, run_kernels(config.numerics):
         run = build_run(plan, record.dir, env_factory)
         try:
             session = _open(run, record, resume, mode)
