@@ -78,13 +78,15 @@ def test_state_parallel_equals_sequential():
 @pytest.mark.parametrize("workers", [0, 2])
 def test_evaluations_act_with_one_torch_thread(workers, tmp_path):
     """A run with 2 torch threads explores with 2 and evaluates with 1 (sequential or with workers),
-    then gets its 2 back."""
+    then gets its 2 back (it explores after its evaluations at 0 and 1000 env steps); the caller
+    has its own count after the run."""
     from pisac_bench.harness.evaluation.run_evals import EVAL_ACT_TORCH_THREADS
     from pisac_bench.harness.run.config import RunConfig
     from pisac_bench.harness.run.train import train
     from tests.agents.custom_agents import ThreadCountingAgent
 
     ThreadCountingAgent.seen.clear()
+    callers = torch.get_num_threads()
     config = RunConfig(
         agent="tests.agents.custom_agents:ThreadCountingAgent",
         task="cartpole-swingup",
@@ -98,4 +100,4 @@ def test_evaluations_act_with_one_torch_thread(workers, tmp_path):
     train(config, tmp_path / "run", env_factory=make_fake_env, progress=False)
     assert EVAL_ACT_TORCH_THREADS == 1
     assert ThreadCountingAgent.seen == {"explore": {2}, "evaluate": {1}}
-    assert torch.get_num_threads() == 2
+    assert torch.get_num_threads() == callers
