@@ -79,14 +79,26 @@ def csv_points(args: argparse.Namespace) -> dict[str, list[Point]]:
     if not returns:
         raise ValueError(f"no row of {args.curves} matches {args.where}")
 
-    def updates(env_steps: int) -> float:
-        agent_steps = env_steps / args.action_repeat - args.seed_agent_steps
-        return max(0.0, agent_steps) * args.updates_per_agent_step
-
+    rule = (args.action_repeat, args.seed_agent_steps, args.updates_per_agent_step)
     return {
-        seed: [(e, updates(e), sum(r) / len(r)) for e, r in by_step.items()]
+        seed: [(e, updates_by(e, *rule), sum(r) / len(r)) for e, r in by_step.items()]
         for seed, by_step in returns.items()
     }
+
+
+def updates_by(
+    env_steps: int, action_repeat: int, seed_agent_steps: int, updates_per_agent_step: float
+) -> float:
+    """Gradient updates made by ``env_steps`` under a rule of one update rate after a seeding.
+
+    DrQ-v2 (action repeat 2, seeding 4000 frames, an update every second agent step) at 80k:
+
+    >>> updates_by(80_000, 2, 2000, 0.5)
+    19000.0
+    >>> updates_by(2_000, 2, 2000, 0.5)
+    0.0
+    """
+    return max(0.0, env_steps / action_repeat - seed_agent_steps) * updates_per_agent_step
 
 
 def _cell(point: Point | None) -> str:
