@@ -46,3 +46,14 @@ def test_a_csvs_updates_follow_its_training_rule(tmp_path):
 def test_a_directory_without_evaluations_is_refused(tmp_path):
     done = _run("--return", "700", str(tmp_path))
     assert done.returncode == 2 and "no evals.json" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_the_scripts_doctests():
+    import doctest
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("return_crossings", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    result = doctest.testmod(module)
+    assert result.attempted >= 4 and result.failed == 0
