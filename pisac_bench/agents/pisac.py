@@ -37,6 +37,7 @@ from torch import nn
 from pisac_bench.agents.augment import random_shift
 from pisac_bench.agents.ceb import CEBHead, Decoder
 from pisac_bench.agents.contract import Metrics
+from pisac_bench.agents.latent_geometry import code_rms, nearest_other_kl, unit_gaussian_kl
 from pisac_bench.agents.losses import (
     catgen,
     ceb_loss,
@@ -84,6 +85,27 @@ class _CEBInputs:
     y0_pixels: torch.Tensor
     y0_features: torch.Tensor
     y1_features: torch.Tensor | None
+
+
+@torch.no_grad()
+def _code_geometry(
+    forward_mean: torch.Tensor, backward_mean0: torch.Tensor, backward_mean1: torch.Tensor | None
+) -> dict[str, torch.Tensor]:
+    """Diagnostics of where the heads put their codes (:mod:`~pisac_bench.agents.latent_geometry`).
+
+    ``z_mean_rms``: the size of ``e(z|x0)``'s means against the unit noise;
+    ``KL_b_y0_nearest_other_nats``: the mean over the batch of the KL from ``b(z|y0_i)`` to the
+    nearest other ``b(z|y0_j)`` (CatGen's margin); ``KL_b_y0_b_y1_nats``: the mean of
+    ``KL(b(z|y0) || b(z|y1))``, how far one agent step moves the target's code (with y1 only).
+    Means ``(B, Z)``; scalars out; nothing here reaches the loss or draws random numbers.
+    """
+    terms = {
+        "z_mean_rms": code_rms(forward_mean),
+        "KL_b_y0_nearest_other_nats": nearest_other_kl(backward_mean0).mean(),
+    }
+    if backward_mean1 is not None:
+        terms["KL_b_y0_b_y1_nats"] = unit_gaussian_kl(backward_mean0, backward_mean1).mean()
+    return terms
 
 
 @dataclass
@@ -268,6 +290,7 @@ class PISAC(PixelSAC):
         if backward_mean1 is not None:
             terms["I_XZ_given_Y_y1_nats"] = residual1.detach().mean()
             terms["I_YZ_y1_nats"] = catgen(z.detach(), backward_mean1.detach()).mean()
+        terms |= _code_geometry(forward_mean, backward_mean0, backward_mean1)
         return loss, terms
 
     def update(self, batch: Batch) -> Metrics:

@@ -30,6 +30,11 @@ PLOTTED_METRICS = (
     "loss/ceb",
     "ceb/I_YZ_y0_nats",
     "ceb/I_XZ_given_Y_y0_nats",
+    "ceb/I_YZ_y1_nats",
+    "ceb/I_XZ_given_Y_y1_nats",
+    "ceb/z_mean_rms",
+    "ceb/KL_b_y0_b_y1_nats",
+    "ceb/KL_b_y0_nearest_other_nats",
 )
 
 
