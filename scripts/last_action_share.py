@@ -1,7 +1,7 @@
 """How much of the frame at t+4 the action at t+3 decides: what PI-SAC's y1 target cannot predict.
 
     MUJOCO_GL=egl python scripts/last_action_share.py [TASK ...] [--states N] [--seed S]
-        [--upright-spread RAD ...]
+        [--upright-spread RAD ...] [--replay RUN_DIR --replay-env-steps N ...]
 
 PI-SAC's forward encoder sees the stack at t and the actions t..t+2; its target y0 is the stack at
 t+3, and the forward-smoothing target y1 the stack at t+4, whose last frame also depends on the
@@ -11,19 +11,28 @@ actions, and prints the share
 
     share = mean_i |f(s_i, a_i) - f(s_i, a'_i)|^2 / mean_{i != j} |f(s_i, a_i) - f(s_j, a_j)|^2
 
-of the frame's spread across states (the scale at which CatGen tells a batch's targets apart) that
-the unknown action alone makes (pixels in 0..255, 84x84, the protocol's camera). For two
-independent draws ``E|f - f'|^2`` is twice the variance, so the share is the fraction of the
-frame's variance the last action accounts for (about 0: y1 as predictable as y0; 1: y1's last
-frame is as unknown as another state's). The same share of the physical state after the step
-(``qpos`` and ``qvel``, each dimension in units of its spread across the states) says what the
-action changes that a stack of frames shows as motion: a force moves velocities at once and
-positions, which the pixels see, only later.
+of the frame's spread across states that the unknown action alone makes (pixels in 0..255, 84x84,
+the protocol's camera). For two independent draws ``E|f - f'|^2`` is twice the variance, so the
+share is the fraction of the frame's variance the last action accounts for (about 0: y1 as
+predictable as y0; 1: y1's last frame is as unknown as another state's). The mean is dominated by
+the pairs of states furthest apart; CatGen, though, must tell each target from its nearest
+neighbours in the batch, so the script also prints the *confusable* fraction: the states whose
+frame under the other action lies further from their own than the nearest other state's frame in
+the batch does (:func:`confusable_fraction`; with ``N`` = 256 states, PI-SAC's batch). Both also for
+the physical state after the step (``qpos`` and ``qvel``, each dimension in units of its spread
+across the states, as the heads' BatchNorm scales each code dimension): what the action changes
+that a stack of frames shows as motion (a force moves velocities at once and positions, which the
+pixels see, only later).
 
 States: by default those a uniform random policy visits (the protocol's initial collection), N
 per task, spread over episodes. ``--upright-spread`` adds, for cartpole-swingup, states near the
 balanced pole a trained agent holds: pole angle and cart position uniform within +-RAD radians and
 +-RAD metres of upright at the centre, velocities normal with standard deviation RAD.
+``--replay RUN_DIR`` adds, for cartpole-swingup, the states a trained agent's replay held: RUN_DIR
+is a state-sac run of cartpole-swingup with its checkpoint (``pisac-bench train --agent state-sac
+--task cartpole-swingup``), and each ``--replay-env-steps N`` row draws its states uniformly from
+the replay's first N env steps, as a batch drawn at N env steps would (the physical state is
+rebuilt from each observation, and checked against it).
 
 Raw dm_control (``suite.load``, ``physics.render``), not the package's wrappers.
 """
@@ -32,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -92,6 +102,35 @@ def step_from(env: Any, state: np.ndarray, actions: list[np.ndarray], action_rep
     return np.stack(frames), np.stack(physical)
 
 
+def confusable_fraction(frames_a: np.ndarray, frames_b: np.ndarray) -> float:
+    """The fraction of states whose other action moves them further than their nearest neighbour.
+
+    State ``i`` counts when ``|a_i - b_i| > min over j != i of |a_i - a_j|``: the action at t+3 alone
+    moves its next observation further than another state of the same batch lies, so that a
+    code resolving the batch's states cannot tell its y1 from a neighbour's. ``(N, ...)`` each,
+    ``N >= 2``.
+
+    >>> a = np.array([[0.0], [1.0], [5.0]])
+    >>> confusable_fraction(a, a + np.array([[0.5], [2.0], [0.0]]))  # only the second: 2 > 1
+    0.3333333333333333
+    """
+    if frames_a.shape != frames_b.shape or frames_a.shape[0] < 2:
+        raise ValueError(f"expected two (N >= 2, ...) sets, got {frames_a.shape} and {frames_b.shape}")
+    a = frames_a.reshape(len(frames_a), -1).astype(np.float64)
+    b = frames_b.reshape(len(frames_b), -1).astype(np.float64)
+    within = ((a - b) ** 2).sum(1)
+    squared = (a**2).sum(1)
+    pairs = squared[:, None] + squared[None, :] - 2 * a @ a.T
+    np.fill_diagonal(pairs, np.inf)
+    return float((within > pairs.min(1)).mean())
+
+
+def random_actions(env: Any, rng: np.random.Generator) -> list[np.ndarray]:
+    """Two independent uniform random actions of ``env``'s action spec."""
+    spec = env.action_spec()
+    return [rng.uniform(spec.minimum, spec.maximum, spec.shape) for _ in range(2)]
+
+
 def random_policy_next(env: Any, action_repeat: int, camera_id: int, n: int,
                        rng: np.random.Generator) -> list[Next]:  # fmt: skip
     """The next observations under two independent uniform random actions at ``n`` states.
@@ -106,7 +145,7 @@ def random_policy_next(env: Any, action_repeat: int, camera_id: int, n: int,
         keep = set(rng.choice(agent_steps, size=min(8, n - len(out)), replace=False).tolist())
         for step in range(agent_steps):
             if step in keep:
-                actions = [rng.uniform(spec.minimum, spec.maximum, spec.shape) for _ in range(2)]
+                actions = random_actions(env, rng)
                 out.append(step_from(env, env.physics.get_state(), actions, action_repeat, camera_id))
             action = rng.uniform(spec.minimum, spec.maximum, spec.shape)
             for _ in range(action_repeat):
@@ -122,14 +161,55 @@ def upright_cartpole_next(env: Any, spread: float, action_repeat: int, camera_id
     pole angle; 0 upright) uniform in ``+-spread``, ``qvel`` normal with standard deviation
     ``spread``.
     """
-    spec = env.action_spec()
     out = []
     for _ in range(n):
         env.reset()
         state = np.concatenate([rng.uniform(-spread, spread, 2), rng.normal(0.0, spread, 2)])
-        actions = [rng.uniform(spec.minimum, spec.maximum, spec.shape) for _ in range(2)]
-        out.append(step_from(env, state, actions, action_repeat, camera_id))
+        out.append(step_from(env, state, random_actions(env, rng), action_repeat, camera_id))
     return out
+
+
+def cartpole_replay_states(env: Any, run_dir: Path, up_to_env_steps: int, action_repeat: int, n: int,
+                           rng: np.random.Generator) -> list[np.ndarray]:  # fmt: skip
+    """``n`` physics states ``[qpos, qvel]`` drawn from a cartpole replay up to some env steps.
+
+    Uniformly from the slots of a state-sac cartpole-swingup run's replay (its checkpoint,
+    ``RUN_DIR/checkpoint``) whose observation came at most ``up_to_env_steps`` env steps into the
+    run. A slot's observation is ``[cart position, cos, sin of the pole angle, cart velocity, pole
+    angular velocity]``; each rebuilt state is checked against it (``env``'s task observes it).
+
+    Raises:
+        ValueError: no checkpoint, not a cartpole state replay, or no slot that early.
+    """
+    from pisac_bench.harness.run.checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        state, observations = load_checkpoint(run_dir / "checkpoint")
+    except CheckpointError as error:
+        raise ValueError(str(error)) from error
+    if observations.ndim != 2 or observations.shape[1] != 5:
+        raise ValueError(
+            f"{run_dir} is not a state-sac cartpole-swingup run (observations {observations.shape})"
+        )
+    has_action = np.asarray(state["replay"]["has_action"])[: len(observations)]
+    # A slot's has_action: an action was taken at its observation; the env steps before it:
+    env_steps = (np.cumsum(has_action) - has_action) * action_repeat
+    slots = np.flatnonzero(env_steps <= up_to_env_steps)
+    if len(slots) < n:
+        raise ValueError(
+            f"{run_dir}'s replay has {len(slots)} slots up to {up_to_env_steps} env steps, not {n}"
+        )
+    chosen = observations[rng.choice(slots, size=n, replace=False)].astype(np.float64)
+    states = []
+    for observation in chosen:
+        state = np.array([observation[0], np.arctan2(observation[2], observation[1]), *observation[3:]])
+        with env.physics.reset_context():
+            env.physics.set_state(state)
+        seen = np.concatenate([np.ravel(v) for v in env.task.get_observation(env.physics).values()])
+        if not np.allclose(seen, observation, atol=1e-5):
+            raise ValueError(f"the rebuilt state {state} is observed as {seen}, not {observation}")
+        states.append(state)
+    return states
 
 
 def standardized(states_a: np.ndarray, states_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -148,13 +228,20 @@ def standardized(states_a: np.ndarray, states_b: np.ndarray) -> tuple[np.ndarray
     return states_a[:, keep] / std[keep], states_b[:, keep] / std[keep]
 
 
-def shares(measured: list[Next]) -> tuple[float, float]:
-    """The last action's share of the frame's spread and of the standardized physical state's."""
+def shares(measured: list[Next]) -> tuple[float, float, float, float]:
+    """The last action's shares and confusable fractions of the frames and the physical states.
+
+    In this order: the share of the frame's spread, of the standardized physical state's
+    (:func:`action_share`), and the confusable fractions (:func:`confusable_fraction`) of the frames
+    and the standardized states.
+    """
     frames = np.stack([m[0] for m in measured])  # (N, 2, 84, 84, 3)
-    physical = np.stack([m[1] for m in measured])  # (N, 2, D)
+    physical = standardized(*np.stack([m[1] for m in measured]).transpose(1, 0, 2))  # 2 x (N, D)
     return (
         action_share(frames[:, 0], frames[:, 1]),
-        action_share(*standardized(physical[:, 0], physical[:, 1])),
+        action_share(*physical),
+        confusable_fraction(frames[:, 0], frames[:, 1]),
+        confusable_fraction(*physical),
     )
 
 
@@ -162,10 +249,16 @@ def main(argv: list[str] | None = None) -> int:
     """Print the table; exit status 2 for an unknown task or too few states."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("tasks", nargs="*", default=list(DEFAULT_TASKS))
-    parser.add_argument("--states", type=int, default=64, help="states per row (default 64)")
+    parser.add_argument(
+        "--states", type=int, default=256, help="states per row (default 256, the batch)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--upright-spread", type=float, nargs="*", default=[0.3, 0.1], metavar="RAD",
                         help="cartpole-swingup rows near upright (default 0.3 0.1; none: no rows)")  # fmt: skip
+    parser.add_argument("--replay", type=Path, metavar="RUN_DIR",
+                        help="a state-sac cartpole-swingup run with its checkpoint: rows of its replay")  # fmt: skip
+    parser.add_argument("--replay-env-steps", type=int, nargs="+", default=[25_000, 50_000, 75_000, 100_000],
+                        metavar="N", help="one replay row per N: the replay's first N env steps")  # fmt: skip
     args = parser.parse_args(argv)
     if args.states < 2:
         print("last_action_share.py: --states must be at least 2", file=sys.stderr)
@@ -174,8 +267,9 @@ def main(argv: list[str] | None = None) -> int:
 
     from pisac_bench.tasks import default_camera_id, get_task
 
-    print("| task | action repeat | states | share of the frame's spread | of the physical state's |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| task | action repeat | states | share of the frame's spread | of the physical state's "
+          "| confusable frames | confusable states |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for task in args.tasks:
         try:
             spec = get_task(task)
@@ -192,10 +286,20 @@ def main(argv: list[str] | None = None) -> int:
         if task == "cartpole-swingup":
             rows += [(f"within {s} of upright", upright_cartpole_next(env, s, repeat, camera_id, args.states, rng))
                      for s in args.upright_spread]  # fmt: skip
+            for up_to in args.replay_env_steps if args.replay else []:
+                try:
+                    states = cartpole_replay_states(env, args.replay, up_to, repeat, args.states, rng)
+                except ValueError as error:
+                    print(f"last_action_share.py: {error}", file=sys.stderr)
+                    return 2
+                measured = [
+                    step_from(env, state, random_actions(env, rng), repeat, camera_id)
+                    for state in states
+                ]
+                rows.append((f"its replay's first {up_to:,} env steps", measured))
         for label, measured in rows:
-            frame_share, state_share = shares(measured)
-            print(f"| {task} | {spec.action_repeat} | {label} | {frame_share:.3f} | {state_share:.3f} |",
-                  flush=True)  # fmt: skip
+            cells = " | ".join(f"{value:.3f}" for value in shares(measured))
+            print(f"| {task} | {spec.action_repeat} | {label} | {cells} |", flush=True)
     return 0
 
 

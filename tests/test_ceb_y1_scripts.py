@@ -106,7 +106,7 @@ def test_standardizing_keeps_the_share_of_independent_draws_near_one():
     )
 
 
-@pytest.mark.parametrize("name, examples", [("ceb_y1_terms", 3), ("last_action_share", 3)])
+@pytest.mark.parametrize("name, examples", [("ceb_y1_terms", 3), ("last_action_share", 4)])
 def test_the_scripts_doctests(name, examples):
     result = doctest.testmod(_load(name))
     assert result.attempted >= examples and result.failed == 0
@@ -133,3 +133,46 @@ def test_the_same_action_twice_gives_the_same_next_frame_in_raw_dm_control(monke
     # Another action moves the arm: the frames differ.
     other, _ = last_action_share.step_from(env, state, [action, -action], 4, 0)
     assert not np.array_equal(other[0], other[1])
+
+
+def test_a_state_sac_replay_gives_states_its_observations_rebuild(tmp_path, monkeypatch):
+    # A short real state-SAC run (250 agent steps, checkpointed at its end); the states drawn from
+    # its replay must be observed by cartpole's task as the stored observations (checked inside).
+    import os
+
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    command = [sys.executable, "-m", "pisac_bench.cli", "train", "--agent", "state-sac",
+               "--task", "cartpole-swingup", "--env-steps", "1000", "--initial-collect-agent-steps", "100",
+               "--eval-episodes", "1", "--eval-workers", "0", "--agent-config", "batch_size=8",
+               "--progress", "off", "--torch-threads", "1", "--root", str(tmp_path)]  # fmt: skip
+    env_vars = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(command, env=env_vars, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    run = tmp_path / "state-sac" / "cartpole-swingup" / "seed_0"
+    from dm_control import suite
+
+    env = suite.load("cartpole", "swingup", task_kwargs={"random": 0})
+    env.reset()
+    rng = np.random.default_rng(0)
+    states = last_action_share.cartpole_replay_states(env, run, 800, 4, 40, rng)
+    assert len(states) == 40 and all(s.shape == (4,) for s in states)
+    # Up to 40 env steps the replay holds the reset observation and 10 more: not 40.
+    with pytest.raises(ValueError, match="slots up to 40 env steps"):
+        last_action_share.cartpole_replay_states(env, run, 40, 4, 40, rng)
+    with pytest.raises(ValueError, match="no complete checkpoint"):
+        last_action_share.cartpole_replay_states(env, tmp_path, 1000, 4, 4, rng)
+
+
+def test_confusable_states_are_those_the_action_moves_past_their_nearest_neighbour():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(30, 4))
+    b = a + rng.normal(size=(30, 4)) * rng.uniform(0, 1.5, (30, 1))
+    expected = np.mean(
+        [
+            np.linalg.norm(a[i] - b[i]) > min(np.linalg.norm(a[i] - a[j]) for j in range(30) if j != i)
+            for i in range(30)
+        ]
+    )
+    assert 0 < expected < 1
+    assert last_action_share.confusable_fraction(a, b) == pytest.approx(expected, abs=1e-12)
+    assert last_action_share.confusable_fraction(a, a) == 0.0
