@@ -49,6 +49,16 @@ import numpy as np
 DEFAULT_TASKS = ("cartpole-swingup", "reacher-easy", "ball_in_cup-catch", "cheetah-run", "walker-walk")
 
 
+def _within_and_pairs(frames_a: np.ndarray, frames_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``|a_i - b_i|^2`` ``(N,)`` and ``|a_i - a_j|^2`` ``(N, N)`` of two ``(N >= 2, ...)`` sets."""
+    if frames_a.shape != frames_b.shape or frames_a.shape[0] < 2:
+        raise ValueError(f"expected two (N >= 2, ...) sets, got {frames_a.shape} and {frames_b.shape}")
+    a = frames_a.reshape(len(frames_a), -1).astype(np.float64)
+    b = frames_b.reshape(len(frames_b), -1).astype(np.float64)
+    squared = (a**2).sum(1)
+    return ((a - b) ** 2).sum(1), squared[:, None] + squared[None, :] - 2 * a @ a.T
+
+
 def action_share(frames_a: np.ndarray, frames_b: np.ndarray) -> float:
     """The last action's share of the frames' spread (the formula of the module docstring).
 
@@ -60,16 +70,10 @@ def action_share(frames_a: np.ndarray, frames_b: np.ndarray) -> float:
     >>> round(action_share(a, b), 6)  # 1 / mean of (10^2, 20^2, 10^2, 10^2, 20^2, 10^2)
     0.005
     """
-    if frames_a.shape != frames_b.shape or frames_a.shape[0] < 2:
-        raise ValueError(f"expected two (N >= 2, ...) sets, got {frames_a.shape} and {frames_b.shape}")
-    a = frames_a.reshape(len(frames_a), -1).astype(np.float64)
-    b = frames_b.reshape(len(frames_b), -1).astype(np.float64)
-    within = ((a - b) ** 2).sum(1).mean()
-    squared = (a**2).sum(1)
-    pairs = squared[:, None] + squared[None, :] - 2 * a @ a.T
-    n = len(a)
+    within, pairs = _within_and_pairs(frames_a, frames_b)
+    n = len(pairs)
     across = (pairs.sum() - np.trace(pairs)) / (n * (n - 1))
-    return float(within / across)
+    return float(within.mean() / across)
 
 
 #: One state's next observations under each action: frames (A, 84, 84, 3), ``[qpos, qvel]`` (A, D).
@@ -114,13 +118,7 @@ def confusable_fraction(frames_a: np.ndarray, frames_b: np.ndarray) -> float:
     >>> confusable_fraction(a, a + np.array([[0.5], [2.0], [0.0]]))  # only the second: 2 > 1
     0.3333333333333333
     """
-    if frames_a.shape != frames_b.shape or frames_a.shape[0] < 2:
-        raise ValueError(f"expected two (N >= 2, ...) sets, got {frames_a.shape} and {frames_b.shape}")
-    a = frames_a.reshape(len(frames_a), -1).astype(np.float64)
-    b = frames_b.reshape(len(frames_b), -1).astype(np.float64)
-    within = ((a - b) ** 2).sum(1)
-    squared = (a**2).sum(1)
-    pairs = squared[:, None] + squared[None, :] - 2 * a @ a.T
+    within, pairs = _within_and_pairs(frames_a, frames_b)
     np.fill_diagonal(pairs, np.inf)
     return float((within > pairs.min(1)).mean())
 

@@ -108,6 +108,19 @@ def make_fake_env(task: str, *, obs: str = "pixels", seed: int | None = None, **
     return FakeEnv(task, obs=obs, seed=seed, **overrides)
 
 
+def small_pisac(batch_size: int, **config):
+    """A PI-SAC for ``(9, 84, 84)`` uint8 stacks and 2-d actions, seed 0, at ``batch_size``."""
+    from pisac_bench.agents import PISAC
+
+    return PISAC(
+        spaces.Box(0, 255, (9, 84, 84), np.uint8),
+        spaces.Box(-1, 1, (2,), np.float32),
+        seed=0,
+        batch_size=batch_size,
+        **config,
+    )
+
+
 def random_pixel_batch(batch_size: int, window_agent_steps: int, seed: int, steps: int = 60):
     """A :class:`~pisac_bench.replay.Batch` of windows from one episode of random ``(9, 84, 84)``
     stacks and 2-d actions (``steps`` agent steps drawn from ``seed``), for agent updates."""

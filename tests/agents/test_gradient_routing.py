@@ -5,10 +5,9 @@ import copy
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 
-from pisac_bench.agents import PISAC, metrics_to_floats
-from tests.fakes import random_pixel_batch
+from pisac_bench.agents import metrics_to_floats
+from tests.fakes import random_pixel_batch, small_pisac
 
 B = 16
 
@@ -36,13 +35,7 @@ def batch():
 
 
 def _agent(**kwargs):
-    return PISAC(
-        spaces.Box(0, 255, (9, 84, 84), np.uint8),
-        spaces.Box(-1, 1, (2,), np.float32),
-        seed=0,
-        batch_size=B,
-        **kwargs,
-    )
+    return small_pisac(B, **kwargs)
 
 
 def test_actor_loss_changes_no_encoder_weight(batch):

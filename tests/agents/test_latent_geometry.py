@@ -1,16 +1,14 @@
 """The code-geometry diagnostics against torch.distributions, brute force and the CEB residual."""
 
-import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 from torch.distributions import MultivariateNormal, kl_divergence
 
 import pisac_bench.agents.pisac as pisac_module
-from pisac_bench.agents import PISAC, metrics_to_floats
+from pisac_bench.agents import metrics_to_floats
 from pisac_bench.agents.latent_geometry import code_rms, nearest_other_kl, unit_gaussian_kl
 from pisac_bench.agents.losses import ceb_residual
-from tests.fakes import random_pixel_batch
+from tests.fakes import random_pixel_batch, small_pisac
 
 B = 16
 
@@ -70,13 +68,7 @@ def test_the_logged_residual_estimates_the_kl_from_e_to_b():
 
 
 def _agent(**kwargs):
-    return PISAC(
-        spaces.Box(0, 255, (9, 84, 84), np.uint8),
-        spaces.Box(-1, 1, (2,), np.float32),
-        seed=0,
-        batch_size=B,
-        **kwargs,
-    )
+    return small_pisac(B, **kwargs)
 
 
 @pytest.fixture(scope="module")
