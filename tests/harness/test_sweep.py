@@ -70,6 +70,42 @@ def test_a_run_extended_to_a_larger_budget_is_reported_as_stopped_or_finished(tm
     assert sweep(budget_env_steps=3000).outcome == "skipped"
 
 
+def test_a_grid_with_a_run_that_cannot_start_is_refused_before_any_run(tmp_path):
+    with pytest.raises(ValueError) as refused:
+        plan_sweep(
+            [AGENT, "no-such-agent"],
+            ["cartpole-swingup", "no-such-task"],
+            [0, -1, 0],
+            TEMPLATE,
+            tmp_path,
+        )
+    text = str(refused.value)
+    # 2 agents x 2 tasks x 3 seeds: only AGENT on cartpole-swingup seed 0 (once) can start.
+    assert text.startswith("the sweep was not started: 11 of its 12 runs cannot start")
+    assert "no-such-agent cartpole-swingup seed 0, no-such-agent cartpole-swingup seed -1" in text
+    assert "unknown agent 'no-such-agent'" in text and "unknown task 'no-such-task'" in text
+    assert f"{AGENT} cartpole-swingup seed -1: seeds must be non-negative ints, got -1" in text
+    assert f"{AGENT} cartpole-swingup seed 0: given twice (" in text
+    assert not any(tmp_path.iterdir())  # nothing written
+    import dataclasses
+
+    typo = dataclasses.replace(TEMPLATE, agent_config={"batch_sise": 8})
+    with pytest.raises(ValueError, match="unknown .*options \\['batch_sise'\\]"):
+        plan_sweep(["state-sac"], ["cartpole-swingup"], [0], typo, tmp_path)
+
+
+def test_the_cli_refuses_a_bad_grid_with_nothing_written(tmp_path, capsys):
+    from pisac_bench.cli import main
+
+    root = tmp_path / "runs"
+    argv = ["sweep", "--agents", "state-sac", "sca", "--tasks", "cartpole-swingup", "--seeds", "0"]
+    assert main([*argv, "--env-steps", "9k", "--root", str(root)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pisac-bench: error: the sweep was not started: 1 of its 2 runs cannot start")
+    assert "sca cartpole-swingup seed 0: unknown agent 'sca'" in err and "Traceback" not in err
+    assert not root.exists()
+
+
 def test_failed_run_is_reported_not_raised(tmp_path):
     plan = plan_sweep(
         ["tests.agents.custom_agents:NaNActionAgent"], ["cartpole-swingup"], [0], TEMPLATE, tmp_path

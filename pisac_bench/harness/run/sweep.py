@@ -26,7 +26,7 @@ from pisac_bench.harness.run.ray_preflight import check_root_is_shared
 from pisac_bench.harness.run.resume import plan_resume
 from pisac_bench.numerics import settings_for
 
-__all__ = ["SweepResult", "default_run_dir", "plan_sweep", "run_sweep"]
+__all__ = ["SweepResult", "check_sweep_plan", "default_run_dir", "plan_sweep", "run_sweep"]
 
 
 def agent_slug(agent: str) -> str:
@@ -76,14 +76,57 @@ def plan_sweep(
     template: RunConfig,
     root: str | Path,
 ) -> list[tuple[RunConfig, Path]]:
-    """The runs of the grid, each with its directory."""
+    """The runs of the grid, each with its directory, every one checked before any starts.
+
+    Raises:
+        ValueError: a run of the grid that cannot start (:func:`check_sweep_plan`).
+    """
     plan = []
     for agent in agents:
         for task in tasks:
             for seed in seeds:
                 config = dataclasses.replace(template, agent=agent, task=task, seed=seed)
                 plan.append((config, default_run_dir(root, agent, task, seed)))
+    check_sweep_plan(plan)
     return plan
+
+
+def check_sweep_plan(plan: Sequence[tuple[RunConfig, Any]]) -> None:
+    """Refuse a grid in which a run cannot start, before any run of it starts.
+
+    Each run is resolved as ``train`` resolves it (:func:`~pisac_bench.harness.run.plan.plan_run`,
+    which builds and writes nothing): an unknown agent or task, a bad seed, count or option. Two
+    runs with one directory are refused too (a seed given twice). Without this a typo in the last
+    agent of a grid would fail only after the runs before it had trained, hours later. What fails at
+    run time (a broken agent, a NaN, a full disk) is still one failed run while the others go on.
+
+    Raises:
+        ValueError: naming each run that cannot start and why, runs with the same reason together.
+    """
+    from pisac_bench.harness.run.plan import plan_run
+
+    reasons: dict[str, list[str]] = {}
+    seen: dict[str, str] = {}
+    for config, run_dir in plan:
+        name = f"{config.agent} {config.task} seed {config.seed}"
+        if str(run_dir) in seen:
+            other = seen[str(run_dir)]
+            twice = "given twice" if other == name else f"the same run directory as {other}"
+            reasons.setdefault(f"{twice} ({run_dir})", []).append(name)
+            continue
+        seen[str(run_dir)] = name
+        try:
+            plan_run(config)
+        except (ValueError, TypeError) as error:
+            reasons.setdefault(str(error), []).append(name)
+    if reasons:
+        bad = sum(len(names) for names in reasons.values())
+        lines = [f"  {', '.join(names)}: {reason}" for reason, names in reasons.items()]
+        raise ValueError(
+            f"the sweep was not started: {bad} of its {len(plan)} runs cannot start\n"
+            + "\n".join(lines)
+            + "\nfix the agents, tasks, seeds or options named above and run the sweep again"
+        )
 
 
 def run_memory_bytes(config: RunConfig) -> int:
