@@ -122,3 +122,33 @@ def test_a_lock_file_removed_under_a_waiting_process_is_not_trusted(tmp_path, mo
     monkeypatch.setattr(run_lock.fcntl, "flock", flock)
     with own_run_dir(run_dir) as path:
         assert len(calls) == 2 and path.exists()
+
+
+@pytest.mark.parametrize(
+    ("where", "code", "advice"),
+    [
+        ("a_file", errno.EEXIST, "it is a file, not a directory"),
+        ("a_file/run", errno.ENOTDIR, "a part of the path is a file"),
+        ("/proc/pisac-bench-run", errno.ENOENT, "a directory of the path cannot be made there"),
+    ],
+)
+def test_a_run_directory_that_cannot_be_made_is_a_storage_error_with_what_to_do(
+    tmp_path, capsys, where, code, advice
+):
+    from pisac_bench.cli import main
+    from pisac_bench.harness.records.storage import StorageError
+
+    if where.startswith("/proc") and os.geteuid() != 0:
+        pytest.skip("without root, mkdir in /proc is refused with EACCES before it finds no entry")
+    (tmp_path / "a_file").write_text("kept\n")
+    run_dir = Path(where) if where.startswith("/") else tmp_path / where
+    with pytest.raises(StorageError) as refused, own_run_dir(run_dir):
+        pass
+    assert refused.value.errno == code and advice in str(refused.value)
+    argv = ["train", "--agent", "state-sac", "--task", "cartpole-swingup", "--run-dir", str(run_dir)]
+    assert main(argv) == 4
+    err = capsys.readouterr().err
+    assert err.startswith("pisac-bench: storage error: cannot create the run directory at ")
+    assert advice in err and "Traceback" not in err
+    assert (tmp_path / "a_file").read_text() == "kept\n"  # nothing lost
+    assert not Path("/proc/pisac-bench-run").exists()
