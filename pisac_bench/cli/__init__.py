@@ -93,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from pisac_bench.harness.records.run_lock import RunDirBusy
-    from pisac_bench.harness.records.storage import StorageError, storage_error
+    from pisac_bench.harness.records.storage import StorageError, directory_error, storage_error
     from pisac_bench.numerics import NumericsError, restart_with_settings
 
     mode = _numerics_of(args)
@@ -114,6 +114,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except OSError as error:  # a StorageError, a refusal by errno, a store's (credentials, endpoint)
         converted = storage_error(error, error.filename or "?", "accessing")
+        if converted is error:  # not a refusal: a file where a directory is needed (mkdir -p)?
+            converted = directory_error(error, error.filename or "?")
         text = (
             str(converted) if isinstance(converted, StorageError) else f"{type(error).__name__}: {error}"
         )

@@ -127,7 +127,7 @@ def test_a_lock_file_removed_under_a_waiting_process_is_not_trusted(tmp_path, mo
 @pytest.mark.parametrize(
     ("where", "code", "advice"),
     [
-        ("a_file", errno.EEXIST, "it is a file, not a directory"),
+        ("a_file", errno.EEXIST, "a file stands at that path, where a directory is needed"),
         ("a_file/run", errno.ENOTDIR, "a part of the path is a file"),
         ("/proc/pisac-bench-run", errno.ENOENT, "a directory of the path cannot be made there"),
     ],

@@ -269,6 +269,21 @@ def test_the_cli_turns_a_bare_storage_oserror_into_exit_4(monkeypatch, capsys, t
     assert "Input/output error (EIO)" in err and str(tmp_path / "x") in err
 
 
+@pytest.mark.parametrize("out", ["a_file", "a_file/table.md"])
+def test_an_output_at_or_below_a_file_is_exit_4_naming_it_and_the_file_is_kept(tmp_path, capsys, out):
+    from pisac_bench import cli
+
+    (tmp_path / "a_file").write_text("kept\n")
+    target = str(tmp_path / out)
+    board = str(ROOT / "leaderboards" / "measured.json")
+    assert cli.main(["leaderboard", "export", board, "--out", f"{target}/rows.csv"]) == 4
+    err = capsys.readouterr().err
+    code = "EEXIST" if out == "a_file" else "ENOTDIR"
+    assert err.startswith(f"pisac-bench: storage error: cannot create the directory {target}: ")
+    assert f"({code}); " in err and "Traceback" not in err
+    assert (tmp_path / "a_file").read_text() == "kept\n"
+
+
 def test_a_system_clock_that_jumps_moves_no_wall_time_limit(monkeypatch):
     from pisac_bench.harness.run.progress import RunClock
 

@@ -40,7 +40,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.harness.records.storage import StorageError, writing
+from pisac_bench.harness.records.storage import directory_error, writing
 
 __all__ = ["LOCK_NAME", "RunDirBusy", "lock_owner", "own_run_dir"]
 
@@ -109,31 +109,13 @@ def _lock_or_busy(fd: int, run_dir: Path) -> bool:
     return True
 
 
-#: Why a run directory cannot be made where no storage refused anything, and what to do.
-_NOT_A_PLACE = {
-    errno.EEXIST: "it is a file, not a directory: give a run directory (--run-dir) or a root "
-    "(--root) that is a directory or does not exist yet",
-    errno.ENOTDIR: "a part of the path is a file, not a directory: give a run directory "
-    "(--run-dir) or a root (--root) whose parents are directories",
-    errno.ENOENT: "a directory of the path cannot be made there (a filesystem that makes none, "
-    "such as /proc, or one removed meanwhile): choose a --root or --run-dir on a writable "
-    "filesystem",
-}
-
-
 def _make_run_dir(run_dir: Path) -> None:
     """``mkdir -p run_dir``; a refusal is a :class:`StorageError` naming the path and what to do."""
     with writing(run_dir / LOCK_NAME, "cannot take the run directory's lock:"):
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
         except OSError as error:
-            code = error.errno or 0
-            if code not in _NOT_A_PLACE:
-                raise
-            where = error.filename or run_dir
-            raise StorageError(
-                code, where, "cannot create the run directory at", _NOT_A_PLACE[code]
-            ) from error
+            raise directory_error(error, run_dir, "cannot create the run directory at") from error
 
 
 @contextlib.contextmanager

@@ -35,6 +35,7 @@ __all__ = [
     "save_figure",
     "check_free_space",
     "check_writable",
+    "directory_error",
     "storage_error",
     "writing",
 ]
@@ -53,6 +54,18 @@ STORAGE_ERRNOS: dict[int, str] = {
     "or choose another directory",
     errno.EIO: "the device reported an I/O error: check the disk (dmesg), copy the record to "
     "healthy storage, and run the command there",
+}
+
+
+#: Why a directory cannot be made where the storage refused nothing (a file, or the filesystem, is
+#: in the way), and what to do.
+NOT_A_DIRECTORY: dict[int, str] = {
+    errno.EEXIST: "a file stands at that path, where a directory is needed: give a directory "
+    "(--root, --run-dir, --out) that is one or does not exist yet",
+    errno.ENOTDIR: "a part of the path is a file, not a directory: give a directory (--root, "
+    "--run-dir, --out) whose parents are directories",
+    errno.ENOENT: "a directory of the path cannot be made there (a filesystem that makes none, "
+    "such as /proc, or a parent removed meanwhile): choose a directory on a writable filesystem",
 }
 
 
@@ -93,6 +106,23 @@ def storage_error(error: OSError, path: str | Path, doing: str) -> OSError:
     if isinstance(error, StorageError) or error.errno not in STORAGE_ERRNOS:
         return error
     return StorageError(error.errno, error.filename or path, doing)
+
+
+def directory_error(
+    error: OSError, path: str | Path, doing: str = "cannot create the directory"
+) -> OSError:
+    """``error`` of making the directory ``path``, as a :class:`StorageError` where it can be.
+
+    A file or the filesystem in the way (:data:`NOT_A_DIRECTORY`), or a storage refusal
+    (:func:`storage_error`); any other error is returned as it is.
+
+    >>> str(directory_error(FileExistsError(errno.EEXIST, "File exists", "runs"), "runs/x"))[:60]
+    'cannot create the directory runs: File exists (EEXIST); a fi'
+    """
+    code = error.errno or 0
+    if isinstance(error, StorageError) or code not in NOT_A_DIRECTORY:
+        return storage_error(error, path, doing)
+    return StorageError(code, error.filename or path, doing, NOT_A_DIRECTORY[code])
 
 
 @contextlib.contextmanager
