@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import traceback
 from importlib import metadata
 from typing import Any
 
 from pisac_bench.agents.checks import validate_agent_class
 from pisac_bench.agents.contract import Agent
 from pisac_bench.agents.device import resolve_device
+from pisac_bench.errors import AgentError
 
 __all__ = ["REFERENCE_AGENTS", "agent_names", "make_agent", "resolve_agent_class"]
 
@@ -48,6 +50,13 @@ def _import_class(target: str) -> Any:
         raise ValueError(
             f"cannot import module {module_name!r} for agent {target!r}: {error}"
         ) from error
+    except Exception as error:  # the module's own code failed: the agent is broken, not its name
+        frame = traceback.extract_tb(error.__traceback__)[-1]
+        raise AgentError(
+            f"importing module {module_name!r} for agent {target!r} raised "
+            f"{type(error).__name__}: {error} (at {frame.filename}:{frame.lineno}); fix the module, "
+            "then run the same command again"
+        ) from error
     obj: Any = module
     for part in attr.split("."):
         try:
@@ -65,6 +74,7 @@ def resolve_agent_class(name: str) -> type[Agent]:
     Raises:
         ValueError: unknown name, module not importable, attribute missing.
         TypeError: the object is not an agent class.
+        AgentError: importing the agent's module raised (its own code failed).
     """
     registered = {**_entry_points(), **REFERENCE_AGENTS}
     if name in registered:

@@ -67,6 +67,43 @@ def test_bad_agent_names(name, error, message):
         resolve_agent_class(name)
 
 
+def test_an_agent_module_that_raises_on_import_is_an_agent_error_naming_where(
+    tmp_path, monkeypatch, capsys
+):
+    (tmp_path / "raising_agent_module.py").write_text("x = 1\nraise RuntimeError('boom at import')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name = "raising_agent_module:Agent"
+    with pytest.raises(AgentError) as broken:
+        resolve_agent_class(name)
+    where = f"{tmp_path / 'raising_agent_module.py'}:2"
+    assert f"raised RuntimeError: boom at import (at {where})" in str(broken.value)
+    assert (
+        main(["train", "--agent", name, "--task", "cartpole-swingup", "--root", str(tmp_path / "r")])
+        == 3
+    )
+    assert (
+        main(
+            [
+                "sweep",
+                "--agents",
+                "state-sac",
+                name,
+                "--tasks",
+                "cartpole-swingup",
+                "--seeds",
+                "0",
+                "--root",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 2
+    )  # refused before state-sac's run starts
+    err = capsys.readouterr().err
+    assert err.count("boom at import") == 2 and "Traceback" not in err
+    assert "pisac-bench: agent error: importing module 'raising_agent_module'" in err
+    assert not (tmp_path / "r").exists()
+
+
 def test_cli_check_agent_exit_codes(capsys):
     assert main(["check-agent", f"{M}:RandomStateAgent", "--random-agent-steps", "10"]) == 0
     assert "passed on cartpole-swingup" in capsys.readouterr().out

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pisac_bench.errors import AgentError
 from pisac_bench.harness.evaluation.episodes import worker_context
 from pisac_bench.harness.records.run_record import RunRecord
 from pisac_bench.harness.records.store import is_remote, join_root
@@ -101,7 +102,8 @@ def check_sweep_plan(plan: Sequence[tuple[RunConfig, Any]]) -> None:
     run time (a broken agent, a NaN, a full disk) is still one failed run while the others go on.
 
     Raises:
-        ValueError: naming each run that cannot start and why, runs with the same reason together.
+        ValueError: naming each run that cannot start and why, runs with the same reason together
+            (an agent whose module raises on import among them).
     """
     from pisac_bench.harness.run.plan import plan_run
 
@@ -117,7 +119,7 @@ def check_sweep_plan(plan: Sequence[tuple[RunConfig, Any]]) -> None:
         seen[str(run_dir)] = name
         try:
             plan_run(config)
-        except (ValueError, TypeError) as error:
+        except (ValueError, TypeError, AgentError) as error:
             reasons.setdefault(str(error), []).append(name)
     if reasons:
         bad = sum(len(names) for names in reasons.values())
