@@ -101,6 +101,39 @@ def test_an_edited_summary_score_is_refused_by_build_and_report_naming_both(tmp_
     assert f"gives {true_score + 123} at 100000 env steps" in err and str(true_score) in err
 
 
+@pytest.mark.parametrize(
+    ("name", "text", "said"),
+    [
+        ("config.json", '"a string"', "it holds str JSON where an object ({...}) belongs"),
+        ("summary.json", "[]", "it holds list JSON where an object ({...}) belongs"),
+        ("evals.json", '{"env_steps": 0}', "it holds dict JSON where a list ([...]) belongs"),
+        (
+            "evals.json",
+            '[{"env_steps": 0}, 7]',
+            "its item 1 is int JSON where an object ({...}) belongs",
+        ),
+    ],
+)
+def test_a_record_file_of_the_wrong_json_shape_is_named_by_every_reader(
+    tmp_path, capsys, name, text, said
+):
+    root = _copy_committed(tmp_path)
+    run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"
+    (run_dir / name).write_text(text)
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    resume = ["train", "--agent", "state-sac", "--task", "cartpole-swingup", "--run-dir", str(run_dir)]
+    for argv in (resume, ["report", str(run_dir), "--random-episodes", "0"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert (
+            err
+            == f"pisac-bench: error: {run_dir / name} is damaged: {said}; restore it from a copy, or set the run directory aside and train the run again\n"
+        )
+    assert main(["leaderboard", "build", str(root), "-o", str(tmp_path / "board.json")]) == 2
+    assert said in capsys.readouterr().err and not (tmp_path / "board.json").exists()
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing written
+
+
 def test_an_edited_mean_return_is_refused(tmp_path):
     root = _copy_committed(tmp_path)
     run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"

@@ -65,10 +65,17 @@ def atomic_write_json(path: Path, data: Any) -> None:
     atomic_write_text(path, json.dumps(_finite_or_none(data), indent=1, sort_keys=False) + "\n")
 
 
-def read_json(path: Path) -> Any:
-    """Read a JSON file, with a :class:`RunRecordError` that names the file if it is broken."""
+_JSON_NAMES = {dict: "an object ({...})", list: "a list ([...])"}
+
+
+def read_json(path: Path, shape: type[dict] | type[list] | None = None) -> Any:
+    """Read a JSON file, with a :class:`RunRecordError` that names the file if it is broken.
+
+    ``shape``: the JSON value the file must hold at its top (``dict`` or ``list``; a list's items
+    objects); anything else is damage too.
+    """
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise
     except (OSError, json.JSONDecodeError) as error:
@@ -76,6 +83,20 @@ def read_json(path: Path) -> Any:
             f"{path} is damaged: not readable JSON ({error}); restore it from a copy, or set the "
             "run directory aside and train the run again"
         ) from error
+    if shape is None:
+        return data
+    where, value, wanted = "it holds", data, shape
+    if isinstance(data, list) and shape is list:
+        bad = [i for i, item in enumerate(data) if not isinstance(item, dict)]
+        if not bad:
+            return data
+        where, value, wanted = f"its item {bad[0]} is", data[bad[0]], dict
+    elif isinstance(data, shape):
+        return data
+    raise RunRecordError(
+        f"{path} is damaged: {where} {type(value).__name__} JSON where {_JSON_NAMES[wanted]} "
+        "belongs; restore it from a copy, or set the run directory aside and train the run again"
+    )
 
 
 def milestones_from_evals(evals: list[EvalEntry], where: str | Path) -> dict[str, float]:
@@ -156,16 +177,16 @@ class RunRecord:
     # Reading.
     def config(self) -> ConfigRecord:
         """The saved config."""
-        return read_json(self.config_path)
+        return read_json(self.config_path, dict)
 
     def evals(self) -> list[EvalEntry]:
         """The evaluations so far (empty if none)."""
-        return read_json(self.evals_path) if self.evals_path.exists() else []
+        return read_json(self.evals_path, list) if self.evals_path.exists() else []
 
     def summary(self) -> RunSummary:
         """The summary (``{"status": "running"}`` if none yet)."""
         if self.summary_path.exists():
-            return read_json(self.summary_path)
+            return read_json(self.summary_path, dict)
         return {"status": "running", "reason": None}
 
     def checked_milestones(self) -> dict[str, float]:
