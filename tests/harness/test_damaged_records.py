@@ -134,6 +134,18 @@ def test_a_record_file_of_the_wrong_json_shape_is_named_by_every_reader(
     assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing written
 
 
+def test_a_config_whose_identity_is_not_an_object_is_refused_on_resume(tmp_path, capsys):
+    root = _copy_committed(tmp_path)
+    run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"
+    saved = json.loads((run_dir / "config.json").read_text())
+    saved["identity"] = "state-sac"
+    (run_dir / "config.json").write_text(json.dumps(saved))
+    argv = ["train", "--agent", "state-sac", "--task", "cartpole-swingup", "--run-dir", str(run_dir)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{run_dir / 'config.json'} is damaged: its 'identity' is str, not an object" in err
+
+
 def test_an_edited_mean_return_is_refused(tmp_path):
     root = _copy_committed(tmp_path)
     run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"

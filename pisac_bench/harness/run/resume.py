@@ -85,7 +85,14 @@ def read_run_dir(record: RunRecord, config: RunConfig) -> RunDirState:
     if not record.exists():
         return RunDirState(has_checkpoint=has_checkpoint(record.checkpoint_dir))
     saved = record.config()
-    differences = _identity_differences(saved.get("identity", {}), config.identity())
+    for key in ("identity", "config"):
+        if not isinstance(saved.get(key), dict):
+            raise RunRecordError(
+                f"{record.config_path} is damaged: its {key!r} is {type(saved.get(key)).__name__}, "
+                "not an object; restore it from a copy, or set the run directory aside and train "
+                "the run again"
+            )
+    differences = _identity_differences(saved["identity"], config.identity())
     if differences:
         raise RunRecordError(
             f"run directory {record.dir} holds another run ({'; '.join(differences)}); "
@@ -93,7 +100,7 @@ def read_run_dir(record: RunRecord, config: RunConfig) -> RunDirState:
         )
     return RunDirState(
         status=record.status(),
-        done_budget_env_steps=int(saved.get("config", {}).get("budget_env_steps", 0)),
+        done_budget_env_steps=int(saved["config"].get("budget_env_steps", 0)),
         has_evals=bool(record.evals()),
         has_checkpoint=has_checkpoint(record.checkpoint_dir),
     )
