@@ -70,9 +70,10 @@ def _track(args: argparse.Namespace, *records: Any) -> int:
     limit = parse_env_steps(args.env_steps) if args.env_steps is not None else None
     a, b = records
     rows = metric_tracking(a.metrics(), b.metrics(), limit)
+    evals = format_eval_pairs(a.evals(), b.evals(), limit)  # read all before printing any
     print(f"A: {args.run_a}\nB: {args.run_b}\n")
     print(format_tracking(rows, "A", "B"))
-    print(format_eval_pairs(a.evals(), b.evals(), limit))
+    print(evals)
     return 0
 
 

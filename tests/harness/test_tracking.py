@@ -81,3 +81,7 @@ def test_track_compares_two_runs(tmp_path, capsys):
     assert cells[1] == "6" and cells[2] == cells[3] and cells[4:] == ["0", "0", "1.000"], row
     assert "| 1000 |" in out
     assert main(["track", str(tmp_path / "a"), str(tmp_path / "none")]) == 2
+    (tmp_path / "b" / "evals.json").write_text("[1,")  # damaged: refused before any table
+    assert main(["track", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and f"{tmp_path / 'b' / 'evals.json'} is damaged" in err
