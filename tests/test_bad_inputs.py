@@ -232,6 +232,14 @@ DAMAGES = {
         lambda c: (c / "manifest.json").write_text("{garbage"),
         ["manifest.json", "unreadable"],
     ),
+    "manifest.json not UTF-8": (
+        lambda c: (c / "manifest.json").write_bytes(b"\xff\xfe{"),
+        ["manifest.json", "unreadable", "can't decode byte 0xff"],
+    ),
+    "manifest.json a list": (
+        lambda c: (c / "manifest.json").write_text("[]"),
+        ["manifest.json has no entry for state.pt"],
+    ),
     "pickle payload in state.pt": (_pickle_payload, ["cannot be read"]),
     "deleted frames.npy": (lambda c: (c / "frames.npy").unlink(), ["frames.npy", "missing"]),
 }
@@ -261,8 +269,9 @@ def test_a_run_directory_of_another_run_is_refused(finished_run, capsys):
 
 
 @pytest.mark.parametrize("name", ["config.json", "summary.json", "evals.json"])
-def test_a_damaged_record_file_is_named(finished_run, capsys, name):
-    (finished_run / name).write_text('{"status": ')
+@pytest.mark.parametrize("damage", [b'{"status": ', b"\xff\xfe\x00 not UTF-8"])
+def test_a_damaged_record_file_is_named(finished_run, capsys, name, damage):
+    (finished_run / name).write_bytes(damage)
     err = _run_cli(_extend(finished_run), finished_run.parent, capsys, 2)
     assert f"{finished_run / name} is damaged: not readable JSON" in err
 

@@ -109,6 +109,11 @@ def read_curves(path: str | Path) -> Curves:
         text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise CurvesError(f"cannot read {path}: {error.strerror or error}") from None
+    except UnicodeDecodeError as error:
+        raise CurvesError(
+            f"{path} is not UTF-8 text ({error}); save it as a UTF-8 CSV file with the header "
+            f"{','.join(CURVE_COLUMNS)}"
+        ) from None
     reader = csv.DictReader(io.StringIO(text))
     missing = [c for c in CURVE_COLUMNS if c not in (reader.fieldnames or ())]
     if missing:

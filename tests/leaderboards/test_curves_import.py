@@ -148,11 +148,12 @@ def test_an_import_without_provenance_or_into_a_taken_directory_writes_nothing(t
             r"episodes \[0, 2\]",
         ),
         ("agent,task,seed,env_steps,episode,return\n", "no rows"),
+        (b"\xff\xfeagent,task", r"bad.csv is not UTF-8 text .*save it as a UTF-8 CSV file"),
     ],
 )
 def test_a_bad_curves_file_is_refused_with_its_line(tmp_path, rows, message):
     path = tmp_path / "bad.csv"
-    path.write_text(rows)
+    path.write_bytes(rows if isinstance(rows, bytes) else rows.encode())
     with pytest.raises(CurvesError, match=message):
         read_curves(path)
 

@@ -78,7 +78,7 @@ def read_json(path: Path, shape: type[dict] | type[list] | None = None) -> Any:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise
-    except (OSError, json.JSONDecodeError) as error:
+    except (OSError, ValueError) as error:  # ValueError: json's decode error, or not UTF-8 text
         raise RunRecordError(
             f"{path} is damaged: not readable JSON ({error}); restore it from a copy, or set the "
             "run directory aside and train the run again"

@@ -211,8 +211,8 @@ def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
         f"{directory.parent} to discard it"
     )
     try:
-        manifest = json.loads((source / "manifest.json").read_text())
-    except (OSError, json.JSONDecodeError) as error:
+        manifest = json.loads((source / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:  # ValueError: json's decode error, or not UTF-8 text
         raise CheckpointError(
             f"checkpoint manifest {source / 'manifest.json'} is unreadable ({error}); {hint}"
         ) from error
@@ -220,7 +220,11 @@ def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
         path = source / name
         if not path.exists():
             raise CheckpointError(f"checkpoint file {path} is missing; {hint}")
-        expected = manifest.get(name, {})
+        expected = manifest.get(name) if isinstance(manifest, dict) else None
+        if not isinstance(expected, dict):
+            raise CheckpointError(
+                f"checkpoint manifest {source / 'manifest.json'} has no entry for {name}; {hint}"
+            )
         size = path.stat().st_size
         if size != expected.get("bytes"):
             raise CheckpointError(
