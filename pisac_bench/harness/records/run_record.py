@@ -66,6 +66,8 @@ def atomic_write_json(path: Path, data: Any) -> None:
 
 
 _JSON_NAMES = {dict: "an object ({...})", list: "a list ([...])"}
+#: What to do about a damaged record file (the end of every such :class:`RunRecordError`).
+DAMAGED_FILE_ADVICE = "restore it from a copy, or set the run directory aside and train the run again"
 
 
 def read_json(path: Path, shape: type[dict] | type[list] | None = None) -> Any:
@@ -80,8 +82,7 @@ def read_json(path: Path, shape: type[dict] | type[list] | None = None) -> Any:
         raise
     except (OSError, ValueError) as error:  # ValueError: json's decode error, or not UTF-8 text
         raise RunRecordError(
-            f"{path} is damaged: not readable JSON ({error}); restore it from a copy, or set the "
-            "run directory aside and train the run again"
+            f"{path} is damaged: not readable JSON ({error}); {DAMAGED_FILE_ADVICE}"
         ) from error
     if shape is None:
         return data
@@ -95,7 +96,7 @@ def read_json(path: Path, shape: type[dict] | type[list] | None = None) -> Any:
         return data
     raise RunRecordError(
         f"{path} is damaged: {where} {type(value).__name__} JSON where {_JSON_NAMES[wanted]} "
-        "belongs; restore it from a copy, or set the run directory aside and train the run again"
+        f"belongs; {DAMAGED_FILE_ADVICE}"
     )
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
+from pisac_bench.harness.records.run_record import DAMAGED_FILE_ADVICE, RunRecord, RunRecordError
 from pisac_bench.harness.run.checkpoint import has_checkpoint
 from pisac_bench.harness.run.config import RunConfig
 
@@ -89,8 +89,7 @@ def read_run_dir(record: RunRecord, config: RunConfig) -> RunDirState:
         if not isinstance(saved.get(key), dict):
             raise RunRecordError(
                 f"{record.config_path} is damaged: its {key!r} is {type(saved.get(key)).__name__}, "
-                "not an object; restore it from a copy, or set the run directory aside and train "
-                "the run again"
+                f"not an object; {DAMAGED_FILE_ADVICE}"
             )
     differences = _identity_differences(saved["identity"], config.identity())
     if differences:
