@@ -10,10 +10,11 @@ steps (env steps = agent steps x action repeat), ``*_updates`` count gradient st
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import json
 from dataclasses import dataclass
+
+from pisac_bench.validation import did_you_mean
 
 __all__ = [
     "DEFAULT_PROTOCOL",
@@ -160,17 +161,16 @@ def get_task(name: str) -> TaskSpec:
         >>> get_task("cheetah_run")
         Traceback (most recent call last):
         ...
-        ValueError: unknown task 'cheetah_run'; did you mean 'cheetah-run'? ...
+        ValueError: unknown task 'cheetah_run' (did you mean 'cheetah-run'?). ...
     """
     if not isinstance(name, str):
         raise TypeError(f"task name must be a str like 'cheetah-run', got {type(name).__name__}")
     try:
         return TASKS[name]
     except KeyError:
-        close = difflib.get_close_matches(name, list(TASKS), n=3, cutoff=0.5)
-        hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
         raise ValueError(
-            f"unknown task {name!r}; {hint}The benchmark tasks are: {', '.join(TASKS)}. "
+            f"unknown task {name!r}{did_you_mean(name, TASKS)}. "
+            f"The benchmark tasks are: {', '.join(TASKS)}. "
             "Names are 'domain-task'. Other dm_control suite tasks can be run off-protocol "
             "by giving their settings explicitly (e.g. make_env('quadruped-walk', action_repeat=2))."
         ) from None

@@ -6,7 +6,6 @@ A third-party package can register agents under the entry-point group ``pisac_be
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import traceback
 from importlib import metadata
@@ -16,6 +15,7 @@ from pisac_bench.agents.checks import validate_agent_class
 from pisac_bench.agents.contract import Agent
 from pisac_bench.agents.device import resolve_device
 from pisac_bench.errors import AgentError
+from pisac_bench.validation import did_you_mean
 
 __all__ = ["REFERENCE_AGENTS", "agent_names", "make_agent", "resolve_agent_class"]
 
@@ -81,10 +81,9 @@ def resolve_agent_class(name: str) -> type[Agent]:
         return validate_agent_class(_import_class(registered[name]))
     if ":" in name:
         return validate_agent_class(_import_class(name))
-    close = difflib.get_close_matches(name, list(registered), n=3, cutoff=0.5)
-    hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
     raise ValueError(
-        f"unknown agent {name!r}; {hint}registered agents: {', '.join(sorted(registered))}; "
+        f"unknown agent {name!r}{did_you_mean(name, registered)}. "
+        f"The registered agents are: {', '.join(sorted(registered))}; "
         "or name your own class as 'package.module:Class'"
     )
 

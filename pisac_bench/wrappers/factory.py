@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
-
 import gymnasium as gym
 
 from pisac_bench.tasks import (
@@ -14,7 +12,7 @@ from pisac_bench.tasks import (
     default_camera_id,
     task_table,
 )
-from pisac_bench.validation import positive_int
+from pisac_bench.validation import did_you_mean, positive_int
 from pisac_bench.wrappers.action_repeat import ActionRepeat
 from pisac_bench.wrappers.dm_control_env import DMControlEnv, suite_task_names
 from pisac_bench.wrappers.frame_stack import FrameStack
@@ -30,10 +28,9 @@ def _split_task(task: str) -> tuple[str, str]:
         raise ValueError(f"task must be a 'domain-task' string, got {task!r}")
     known = list(TASKS) + [t for t in suite_task_names() if t not in TASKS]
     if task not in known:
-        close = difflib.get_close_matches(task, known, n=3, cutoff=0.5)
-        hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
         raise ValueError(
-            f"unknown task {task!r}; {hint}The benchmark tasks are: {', '.join(TASKS)}; "
+            f"unknown task {task!r}{did_you_mean(task, known)}. "
+            f"The benchmark tasks are: {', '.join(TASKS)}; "
             "any other dm_control suite task ('domain-task') runs off-protocol."
         )
     domain, name = task.split("-", 1)
