@@ -57,7 +57,7 @@ from pisac_bench.harness.run.schedule import EvalSchedule, agent_steps_to_env_st
 from pisac_bench.harness.run.setup import summary_record
 from pisac_bench.numerics import numerics_record
 from pisac_bench.tasks import DEFAULT_PROTOCOL, TASKS, protocol_record
-from pisac_bench.validation import positive_int
+from pisac_bench.validation import did_you_mean, positive_int
 
 __all__ = ["ORIGIN_OWN_LOOP", "OwnLoopRun", "origin_label"]
 
@@ -162,7 +162,8 @@ class OwnLoopRun:
             raise ValueError(f"obs must be 'pixels' or 'states', got {obs!r}")
         if task not in TASKS:
             raise ValueError(
-                f"unknown task {task!r}; own loops run the benchmark tasks: {', '.join(TASKS)}"
+                f"unknown task {task!r}{did_you_mean(task, TASKS)}. "
+                f"Own loops run the benchmark tasks: {', '.join(TASKS)}"
             )
         self.config = RunConfig(
             agent=agent,

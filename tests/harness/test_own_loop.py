@@ -191,6 +191,8 @@ def test_the_schedule_and_the_counters_are_checked(tmp_path):
         OwnLoop("fixed", "cartpole-swingup", root=tmp_path, budget_env_steps=2000)
     with pytest.raises(ValueError, match="give code="):
         OwnLoopRun("fixed", "cartpole-swingup", root=tmp_path / "x", code=" ", env_factory=make_fake_env)
+    with pytest.raises(ValueError, match=r"'cheetah_run' \(did you mean 'cheetah-run'\?\)\. Own"):
+        OwnLoopRun("fixed", "cheetah_run", root=tmp_path / "y", code="x", env_factory=make_fake_env)
 
 
 def test_an_exception_in_the_loop_fails_the_record_with_its_reason(tmp_path):
