@@ -58,11 +58,17 @@ def progress_line(
 
     >>> progress_line("sac cartpole-swingup seed 0", 20000, 100000, 412.34, 31.25, 2600.0)
     'sac cartpole-swingup seed 0: 20,000/100,000 env steps (20%), eval return 412.3, 31.2 training agent steps/s, about 43 min left'
+
+    A rate under 10 gets two decimals, so that a pixel run on a CPU (0.62) shows its changes:
+
+    >>> progress_line("sac reacher-easy seed 0", 40000, 100000, 558.2, 0.6214, None)
+    'sac reacher-easy seed 0: 40,000/100,000 env steps (40%), eval return 558.2, 0.62 training agent steps/s'
     """
     share = 100.0 * env_steps / budget_env_steps if budget_env_steps else 100.0
     line = f"{name}: {env_steps:,}/{budget_env_steps:,} env steps ({share:.0f}%), eval return {mean_return:.1f}"
     if train_agent_steps_per_s:
-        line += f", {train_agent_steps_per_s:.1f} training agent steps/s"
+        decimals = 2 if train_agent_steps_per_s < 10 else 1
+        line += f", {train_agent_steps_per_s:.{decimals}f} training agent steps/s"
     if left_s is not None:
         line += f", about {left_s / 60.0:.0f} min left"
     return line
