@@ -33,6 +33,7 @@ def _parallel_equals_sequential_on_pixels(env_factory, episodes):
     assert len(set(sequential)) == episodes, "different seeds, different episodes"
 
 
+@pytest.mark.slow  # 12 s, mostly the workers' start; test_state_parallel_equals_sequential stays
 def test_parallel_equals_sequential_on_fake_pixels():
     """Five episodes on two workers: the pipelining hands the later seeds to whichever is free."""
     _parallel_equals_sequential_on_pixels(make_fake_env, 5)

@@ -161,6 +161,7 @@ def test_a_run_stopped_at_its_wall_time_limit_is_reported_as_stopped(tmp_path):
     assert result.outcome == "stopped" and "wall-time limit" in result.detail
 
 
+@pytest.mark.slow  # a sweep's CLI in a subprocess, started and killed (10 s)
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
 def test_killing_a_sweep_stops_its_worker_processes(tmp_path):
     import os

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 
 import pytest
 
@@ -26,12 +27,18 @@ LEARNING = dataclasses.replace(
 )
 
 
-@pytest.fixture
-def record(tmp_path):
-    """A short seeded run on the real cartpole-swingup (seconds of physics)."""
-    run_dir = tmp_path / "run"
+@pytest.fixture(scope="module")
+def trained_record(tmp_path_factory):
+    """A short seeded run on the real cartpole-swingup (seconds of physics), made once."""
+    run_dir = tmp_path_factory.mktemp("verify") / "run"
     assert train(CONFIG, run_dir, progress=False)["status"] == "finished"
     return run_dir
+
+
+@pytest.fixture
+def record(trained_record, tmp_path):
+    """A copy of the trained record that a test may alter."""
+    return shutil.copytree(trained_record, tmp_path / "run")
 
 
 def test_a_faithful_record_is_identical(record, capsys):

@@ -6,9 +6,11 @@ import pytest
 from pisac_bench.wrappers import make_env
 from tests.oracle import load_raw, random_actions
 
-# (task, overrides, agent steps): different action repeats (4, 2, 1) and quadruped's camera 2.
+# (task, overrides, agent steps): different action repeats (8, 4, 2, 1) and quadruped's camera 2.
 CASES = [
-    ("cartpole-swingup", {}, 255),  # one full episode (250 agent steps) and into the next
+    # one full episode (1000 physics steps: 125 agent steps at action repeat 8) and into the next
+    ("cartpole-swingup", {"action_repeat": 8}, 130),
+    ("reacher-easy", {}, 12),
     ("walker-walk", {}, 12),
     ("finger-spin", {}, 12),
     ("quadruped-walk", {"action_repeat": 2}, 8),
