@@ -33,6 +33,7 @@ import pytest
 import torch
 
 from pisac_bench.agents.device import bf16_emulation
+from pisac_bench.doctor import cpu_name
 from pisac_bench.harness.records.run_record import RunRecord
 from pisac_bench.harness.run.config import RunConfig
 from pisac_bench.harness.run.train import train
@@ -87,15 +88,21 @@ PIXEL_RUNS["pisac-compiled"] = dataclasses.replace(
     },
 )  # fmt: skip
 PIXEL_RUNS["state-sac"] = dataclasses.replace(GOLDEN, seed=11, budget_env_steps=6000)
-#: torch's vector kernels on the CPU that made the golden and committed records (an Intel CPU with
-#: AVX-512 and AMX). Other kernels round float32 differently: on an AVX2 AMD EPYC (2026-12-18) the
-#: committed record's first evaluation, of the untrained actor, differed in the 7th digit
-#: (2.2329619509680683 against 2.232962498820885), so there the two comparisons are expected to fail.
-RECORDS_CPU_CAPABILITY = "AVX512"
+#: The kind of CPU that made the golden and committed fast records: an Intel CPU (MKL takes its
+#: Intel code paths only on Intel CPUs) with torch's AVX512 kernels (an Intel Xeon with AVX-512 and
+#: AMX). Other CPUs round float32 differently: on an AVX2 AMD EPYC (2026-12-18) the committed
+#: record's first evaluation, of the untrained actor, differed in the 7th digit (2.2329619509680683
+#: against 2.232962498820885), and an AMD EPYC Zen 4, whose torch kernels are AVX512 too, gave the
+#: AVX2 EPYC's 2.232962498820885 (2026-12-24). There the two comparisons are expected to fail.
+RECORDS_CPU_VENDOR, RECORDS_CPU_CAPABILITY = "Intel", "AVX512"
+HERE = f"{cpu_name()} ({torch.backends.cpu.get_cpu_capability()})"
 on_the_records_cpu = pytest.mark.xfail(
-    torch.backends.cpu.get_cpu_capability() != RECORDS_CPU_CAPABILITY,
-    reason=f"the records were made on a CPU with {RECORDS_CPU_CAPABILITY} kernels; this one has "
-    f"{torch.backends.cpu.get_cpu_capability()}, whose float32 rounding differs",
+    not (
+        cpu_name().startswith(RECORDS_CPU_VENDOR)
+        and torch.backends.cpu.get_cpu_capability() == RECORDS_CPU_CAPABILITY
+    ),
+    reason=f"the records were made on an {RECORDS_CPU_VENDOR} CPU with {RECORDS_CPU_CAPABILITY} "
+    f"kernels; this one is {HERE}, whose float32 rounding differs",
     strict=False,
 )
 
