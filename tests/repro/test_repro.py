@@ -33,7 +33,7 @@ import pytest
 import torch
 
 from pisac_bench.agents.device import bf16_emulation
-from pisac_bench.doctor import cpu_name
+from pisac_bench.doctor import compute_info, cpu_label
 from pisac_bench.harness.records.run_record import RunRecord
 from pisac_bench.harness.run.config import RunConfig
 from pisac_bench.harness.run.train import train
@@ -95,14 +95,13 @@ PIXEL_RUNS["state-sac"] = dataclasses.replace(GOLDEN, seed=11, budget_env_steps=
 #: against 2.232962498820885), and an AMD EPYC Zen 4, whose torch kernels are AVX512 too, gave the
 #: AVX2 EPYC's 2.232962498820885 (2026-12-24). There the two comparisons are expected to fail.
 RECORDS_CPU_VENDOR, RECORDS_CPU_CAPABILITY = "Intel", "AVX512"
-HERE = f"{cpu_name()} ({torch.backends.cpu.get_cpu_capability()})"
+HERE = compute_info("cpu")
 on_the_records_cpu = pytest.mark.xfail(
     not (
-        cpu_name().startswith(RECORDS_CPU_VENDOR)
-        and torch.backends.cpu.get_cpu_capability() == RECORDS_CPU_CAPABILITY
+        HERE["cpu"].startswith(RECORDS_CPU_VENDOR) and HERE["cpu_capability"] == RECORDS_CPU_CAPABILITY
     ),
     reason=f"the records were made on an {RECORDS_CPU_VENDOR} CPU with {RECORDS_CPU_CAPABILITY} "
-    f"kernels; this one is {HERE}, whose float32 rounding differs",
+    f"kernels; this one is {cpu_label(HERE)}, whose float32 rounding differs",
     strict=False,
 )
 
