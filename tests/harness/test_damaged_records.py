@@ -65,15 +65,32 @@ def test_a_torn_tail_past_the_checkpoint_is_rewound_and_the_resume_is_exact(tmp_
 def test_a_torn_line_before_the_checkpoint_is_refused_with_the_two_ways_on(tmp_path):
     run_dir, extended = _stopped_run(tmp_path)
     path = run_dir / "metrics.jsonl"
-    text = path.read_text()
-    path.write_text(text[: len(text) - 20])  # the last line, the checkpoint's, cut
+    lines = path.read_text().splitlines()
+    # 250 updates in windows of 100: the checkpoint carries the last 50 (written early as the last
+    # line at the run's end); the line before them, the 200th update's, is one it needs.
+    assert [m["updates"] for m in map(json.loads, lines)] == [100, 200, 250]
+    lines[-2] = lines[-2][:-20]
+    path.write_text("\n".join(lines) + "\n")
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
     with pytest.raises(RunRecordError, match="restore the file from a copy") as caught:
         train(extended, run_dir, progress=False, env_factory=make_fake_env)
     message = str(caught.value)
-    n = len(text.splitlines())
+    n = len(lines) - 1
     assert f"line {n}, is damaged" in message and f"head -n {n - 1} {path}" in message
     assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
+
+
+def test_a_torn_last_window_of_a_finished_run_is_computed_again(tmp_path, capsys):
+    """The last line of a finished run whose checkpoint carries that window is recomputable."""
+    run_dir, extended = _stopped_run(tmp_path)
+    path = run_dir / "metrics.jsonl"
+    text = path.read_text()
+    path.write_text(text[: len(text) - 20])
+    train(extended, run_dir, progress=False, env_factory=make_fake_env)
+    assert "is rewound with what follows" in capsys.readouterr().err
+    reference = tmp_path / "reference"
+    train(extended, reference, progress=False, env_factory=make_fake_env)
+    assert path.read_bytes() == (reference / "metrics.jsonl").read_bytes()
 
 
 def _copy_committed(tmp_path: Path) -> Path:

@@ -98,6 +98,9 @@ def test_first_ctrl_c_stops_at_the_episode_end_and_resumes_exactly(tmp_path):
     assert resumed["status"] == "finished"
     assert _returns(record) == _returns(reference)
     assert resumed["agent_state_sha256"] == reference.summary()["agent_state_sha256"]
+    # The stop fell inside a metrics window (450 updates, windows of 100): the window is carried
+    # in the checkpoint, so the lines are those of the uninterrupted run.
+    assert record.metrics() == reference.metrics()
 
 
 def test_second_ctrl_c_stops_at_once_without_a_checkpoint(tmp_path):

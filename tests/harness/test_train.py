@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
-from pisac_bench.harness.run.checkpoint import CheckpointError
+from pisac_bench.harness.run.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from pisac_bench.harness.run.train import TrainingFailed
 from pisac_bench.harness.run.train import train as train_on
 from tests.fakes import make_fake_env, small_run_config
@@ -165,12 +165,18 @@ def dataclass_replace(config, **kw):
 
 
 def test_budget_can_be_extended(tmp_path):
-    run_dir = tmp_path / "run"
-    train(_config(budget_env_steps=2000), run_dir)
-    summary = train(_config(budget_env_steps=4000), run_dir)
+    # Windows of 300 updates: the 2000-env-step run ends 200 updates into one, which it writes
+    # early; the extension takes that window back from the checkpoint.
+    run_dir, whole_dir = tmp_path / "run", tmp_path / "whole"
+    train(_config(budget_env_steps=2000, metrics_every_updates=300), run_dir)
+    assert RunRecord(run_dir).metrics()[-1]["updates"] == 800
+    summary = train(_config(budget_env_steps=4000, metrics_every_updates=300), run_dir)
     assert summary["env_steps"] == 4000
     assert [e["env_steps"] for e in RunRecord(run_dir).evals()] == [0, 1000, 2000, 3000, 4000]
     assert json.loads((run_dir / "config.json").read_text())["config"]["budget_env_steps"] == 4000
+    whole = train(_config(budget_env_steps=4000, metrics_every_updates=300), whole_dir)
+    assert summary["agent_state_sha256"] == whole["agent_state_sha256"]
+    assert RunRecord(run_dir).metrics() == RunRecord(whole_dir).metrics()
 
 
 def test_resuming_with_another_thread_count_warns(tmp_path, capsys):
@@ -288,17 +294,40 @@ def test_tensorboard_logs_evaluations(tmp_path):
 
 
 def test_wall_time_limit_stops_checkpointed_and_the_rerun_continues(tmp_path):
-    expected = train(_config(), tmp_path / "whole")
-    stopped = train(_config(max_wall_s=1e-3), tmp_path / "cut")
+    # Windows of 250 updates and pre-training steps: the stop (300 updates and 7 pre-training
+    # steps, at 1000 env steps) falls inside the second one.
+    windows = {"metrics_every_updates": 250}
+    expected = train(_config(**windows), tmp_path / "whole")
+    stopped = train(_config(max_wall_s=1e-3, **windows), tmp_path / "cut")
     assert stopped["status"] == "running" and "wall-time limit" in stopped["reason"]
     assert stopped["env_steps"] == 1000  # the first episode end (1000 env steps)
     assert "agent_state_sha256" not in stopped
-    resumed = train(_config(), tmp_path / "cut")
+    lines = RunRecord(tmp_path / "cut").metrics()
+    assert [m["updates"] + m["pretrain_updates"] for m in lines] == [250]
+    resumed = train(_config(**windows), tmp_path / "cut")
     assert resumed["status"] == "finished"
     assert RunRecord(tmp_path / "cut").evals() == RunRecord(tmp_path / "whole").evals()
     assert resumed["agent_state_sha256"] == expected["agent_state_sha256"]
+    assert RunRecord(tmp_path / "cut").metrics() == RunRecord(tmp_path / "whole").metrics()
     with pytest.raises(ValueError, match="max_wall_s must be > 0"):
         train(_config(max_wall_s=0), tmp_path / "bad")
+
+
+def test_a_checkpoint_without_a_metrics_window_still_resumes(tmp_path):
+    """A checkpoint written before checkpoints carried the metrics window (such a run wrote the
+    window as a line when it checkpointed) resumes exactly, its windows counted from the stop."""
+    windows = {"metrics_every_updates": 250}
+    expected = train(_config(**windows), tmp_path / "whole")
+    train(_config(max_wall_s=1e-3, **windows), tmp_path / "cut")
+    checkpoint = tmp_path / "cut" / "checkpoint"
+    state, frames = load_checkpoint(checkpoint)
+    assert len(state.pop("metrics_window")) == 57  # 307 updates and pre-training steps, less 250
+    save_checkpoint(checkpoint, state, frames)
+    resumed = train(_config(**windows), tmp_path / "cut")
+    assert resumed["agent_state_sha256"] == expected["agent_state_sha256"]
+    assert RunRecord(tmp_path / "cut").evals() == RunRecord(tmp_path / "whole").evals()
+    totals = [m["updates"] + m["pretrain_updates"] for m in RunRecord(tmp_path / "cut").metrics()]
+    assert totals[:3] == [250, 557, 807]
 
 
 def test_a_run_without_its_checkpoint_starts_over_and_keeps_the_earlier_record(tmp_path, capsys):

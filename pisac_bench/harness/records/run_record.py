@@ -247,26 +247,33 @@ class RunRecord:
             lines.append(value)
         return lines, None
 
-    def metrics_through(self, updates: int, pretrain_updates: int) -> list[dict[str, Any]]:
-        """The metrics lines of a checkpoint with these counters; what came after is rewound.
+    def metrics_through(
+        self, updates: int, pretrain_updates: int, window_updates: int = 0
+    ) -> list[dict[str, Any]]:
+        """The metrics lines before the window of a checkpoint with these counters.
 
-        A damaged line past the checkpoint (a torn tail: the line before it already reached the
-        checkpoint's counters) is rewound with the rest. A damaged line that may lie before it is
-        refused, with the two ways on.
+        ``window_updates``: how many updates (and pre-training steps) the checkpoint's metrics window
+        holds; its lines end that many before its counters. What came after them is rewound: the
+        lines of later windows, and a finished run's last window, which it wrote early at its end
+        (a run extended past its budget takes the window back from the checkpoint, so that its
+        lines are those of a run made with the longer budget at once). A damaged line past them (a
+        torn tail: the line before it already reached the window) is rewound with the rest. A
+        damaged line that may lie before them is refused, with the two ways on.
 
         Raises:
-            RunRecordError: a damaged line at or before the checkpoint.
+            RunRecordError: a damaged line that may lie before the checkpoint's window.
         """
-        total = updates + pretrain_updates
+        through = updates + pretrain_updates - window_updates
         lines, damaged = self._metric_lines()
-        kept = [m for m in lines if m["updates"] + m.get("pretrain_updates", 0) <= total]
+        kept = [m for m in lines if m["updates"] + m.get("pretrain_updates", 0) <= through]
         if damaged is None:
             return kept
-        reached = bool(kept) and kept[-1]["updates"] + kept[-1].get("pretrain_updates", 0) == total
-        if reached or len(kept) < len(lines) or total == 0:
+        reached = bool(kept) and kept[-1]["updates"] + kept[-1].get("pretrain_updates", 0) == through
+        if reached or len(kept) < len(lines) or through == 0:
             print(
                 f"warning: {self.metrics_path}, line {damaged[0]}, is damaged ({damaged[1]}); it "
-                f"lies past the checkpoint ({updates} updates) and is rewound with what follows",
+                f"lies past the lines the checkpoint ({updates} updates) keeps, and is rewound "
+                "with what follows (the resume computes them again)",
                 file=sys.stderr,
             )
             return kept
@@ -343,8 +350,11 @@ class MetricWriter:
     """Training metrics: averaged over windows of updates, checked for NaN, kept as metrics.jsonl lines.
 
     ``add`` takes an update's metrics as the agent gave them (floats or 0-dim tensors, read lazily);
-    ``flush`` reads the window at once, one host synchronisation, and appends its means as a line
-    with the run's counters. With ``tensorboard_dir`` every line also goes to TensorBoard.
+    a window of ``every_updates`` of them is read at once, one host synchronisation, and appended
+    as a line of their means with the run's counters. A checkpoint carries the window in progress
+    (:meth:`window`; a new writer takes it back as ``window``), so that the lines do not depend on
+    where a run's invocations stopped; ``flush`` writes it early, at the run's end. With
+    ``tensorboard_dir`` every line also goes to TensorBoard.
     """
 
     def __init__(
@@ -353,10 +363,11 @@ class MetricWriter:
         every_updates: int,
         lines: list[dict[str, Any]] | None = None,
         tensorboard_dir: Path | None = None,
+        window: list[dict[str, float]] | None = None,
     ) -> None:
         self.agent, self.every_updates = agent, every_updates
         self.lines: list[dict[str, Any]] = list(lines or [])
-        self._pending: list[Any] = []
+        self._pending: list[Any] = list(window or [])
         self._tensorboard: Any = None
         if tensorboard_dir is not None:
             try:
@@ -376,6 +387,19 @@ class MetricWriter:
         if len(self._pending) >= self.every_updates:
             self.flush(counters())
 
+    def window(self, counters: dict[str, int]) -> list[dict[str, float]]:
+        """The window in progress, each update's metrics as floats: what a checkpoint carries.
+
+        Raises:
+            AgentError: a value is NaN or infinite (so that no checkpoint holds one).
+        """
+        from pisac_bench.agents.checks import metrics_to_floats
+
+        self._pending = [metrics_to_floats(m) for m in self._pending]
+        for row in self._pending:
+            self._check_finite(row, counters)
+        return list(self._pending)
+
     def flush(self, counters: dict[str, int]) -> None:
         """Append the pending window's means as a line (nothing if none is pending).
 
@@ -389,15 +413,18 @@ class MetricWriter:
         keys = sorted({k for m in self._pending for k in m})
         rows = [metrics_to_floats(m) for m in self._pending]
         means = {k: float(np.mean([r[k] for r in rows if k in r])) for k in keys}
-        bad = {k: v for k, v in means.items() if not math.isfinite(v)}
-        if bad:
-            raise AgentError(
-                f"{self.agent} gave non-finite training metrics {bad} by update {counters['updates']}"
-            )
+        self._check_finite(means, counters)
         self.lines.append({**counters, **means})
         self._pending = []
         for key, value in means.items():
             self.scalar(key, value, counters["env_steps"])
+
+    def _check_finite(self, values: dict[str, float], counters: dict[str, int]) -> None:
+        bad = {k: v for k, v in values.items() if not math.isfinite(v)}
+        if bad:
+            raise AgentError(
+                f"{self.agent} gave non-finite training metrics {bad} by update {counters['updates']}"
+            )
 
     def scalar(self, key: str, value: float, env_steps: int) -> None:
         """One value at ``env_steps`` to TensorBoard (when on)."""

@@ -1,8 +1,9 @@
 """Checkpoints: everything a killed run needs to continue as if it had not stopped.
 
 A checkpoint is a directory ``checkpoint/`` in the run record with
-    state.pt       agent state dict, loop counters, random generator states, replay bookkeeping
-                   (tensors and plain values only: loaded with ``torch.load(weights_only=True)``)
+    state.pt       agent state dict, loop counters, random generator states, replay bookkeeping,
+                   the metrics window in progress (tensors and plain values only: loaded with
+                   ``torch.load(weights_only=True)``)
     frames.npy     the replay buffer's frame store
     manifest.json  size and sha256 of both files, written last
 
@@ -246,12 +247,20 @@ def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
 
 
 def save_run(
-    directory: Path, loop: LoopState, agent: Any, buffer: Any, env: Any, action_rng: np.random.Generator
+    directory: Path,
+    loop: LoopState,
+    agent: Any,
+    buffer: Any,
+    env: Any,
+    action_rng: np.random.Generator,
+    metrics_window: list[dict[str, float]] | None = None,
 ) -> None:
-    """Checkpoint a run at an episode end: its counters, agent, replay, and random streams.
+    """Checkpoint a run at an episode end: its counters, agent, replay, random streams and the
+    metrics window in progress.
 
     ``env`` is the training env (a :class:`~pisac_bench.wrappers.ProtocolEnv` or a fake with its
-    ``task_random_state``); ``action_rng`` draws the collection's random actions.
+    ``task_random_state``); ``action_rng`` draws the collection's random actions;
+    ``metrics_window`` holds each update's metrics (floats) since the last metrics line.
     """
     state = {
         "loop": dataclasses.asdict(loop),
@@ -259,14 +268,19 @@ def save_run(
         "replay": buffer.state_arrays(),
         "task_random": env.task_random_state(),
         "action_rng": action_rng.bit_generator.state,
+        "metrics_window": [dict(row) for row in metrics_window or []],
     }
     save_checkpoint(directory, state, buffer.stored_frames)
 
 
 def restore_run(
     directory: Path, agent: Any, buffer: Any, env: Any, action_rng: np.random.Generator
-) -> LoopState:
-    """Load the checkpoint in ``directory`` into the run's objects; returns its counters.
+) -> tuple[LoopState, list[dict[str, float]]]:
+    """Load the checkpoint in ``directory`` into the run's objects.
+
+    Returns:
+        Its counters, and the metrics window it carries (empty for a checkpoint written before
+        checkpoints carried one: such a run wrote its window as a line when it checkpointed).
 
     Raises:
         CheckpointError: the checkpoint is damaged, or the agent cannot load its state.
@@ -280,8 +294,16 @@ def restore_run(
             f"the agent cannot load the checkpoint's state in {directory} "
             f"({type(error).__name__}: {error}); delete {directory} to restart the run from scratch"
         ) from error
+    try:
+        window = [{str(k): float(v) for k, v in row.items()} for row in state.get("metrics_window", [])]
+    except (AttributeError, TypeError, ValueError) as error:
+        raise CheckpointError(
+            f"the checkpoint in {directory} holds a metrics window that is not a list of "
+            f"name-to-number rows ({type(error).__name__}: {error}); delete {directory} to restart "
+            "the run from scratch"
+        ) from error
     replay = {k: (v.numpy() if hasattr(v, "numpy") else v) for k, v in state["replay"].items()}
     buffer.load_state(replay, frames)
     env.set_task_random_state(state["task_random"])
     action_rng.bit_generator.state = state["action_rng"]
-    return loop
+    return loop, window

@@ -118,7 +118,7 @@ class _Session:
         checkpoint that failed hold at most what a resume rewinds and recomputes.
         """
         run = self.run
-        self.metrics.flush(run.state.loop.counters())
+        window = self.metrics.window(run.state.loop.counters())
         self.record.write_evals(run.state.evals)
         self.record.write_metrics(self.metrics.lines)
         save_run(
@@ -128,6 +128,7 @@ class _Session:
             run.buffer,
             run.env,
             run.action_rng,
+            window,
         )
         if self.record.sink is not None:  # a store's run: upload and commit it (the fence)
             self.record.sink.push_checkpoint(self.record.checkpoint_dir)
@@ -212,6 +213,7 @@ def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Sessio
     a resumed one keeps its own checkpoint's weights and its record of the source.
     """
     lines: list[dict[str, Any]] = []
+    window: list[dict[str, float]] = []
     if run.config.init_representation is not None:
         if resume.action in ("resume", "extend"):
             run.state.transfer = record.config().get("init_representation")
@@ -219,12 +221,14 @@ def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Sessio
             run.state.transfer = load_source_representation(run.config, run.built.agent)
     if resume.action in ("resume", "extend"):
         check_same_device_type(record, run.built.device)
-        run.state.loop = restore_run(
+        run.state.loop, window = restore_run(
             record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
         )
         run.state.evals = [e for e in record.evals() if e["env_steps"] <= run.state.loop.env_steps]
         run.state.context.follow(run.state.loop)
-        lines = record.metrics_through(run.state.loop.updates, run.state.loop.pretrain_updates)
+        lines = record.metrics_through(
+            run.state.loop.updates, run.state.loop.pretrain_updates, len(window)
+        )
         recorded = record.config().get("torch_threads") if record.exists() else None
         threads = thread_change_warning(recorded, torch_threads())
         if threads is not None:
@@ -233,7 +237,9 @@ def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Sessio
     run.state.context.set_phase(_phase_at(run))
     checked_bind(run.built.agent, run.state.context)
     tensorboard = record.dir / "tensorboard" if run.config.tensorboard else None
-    metrics = MetricWriter(run.config.agent, run.config.metrics_every_updates, lines, tensorboard)
+    metrics = MetricWriter(
+        run.config.agent, run.config.metrics_every_updates, lines, tensorboard, window
+    )
     if resume.warning is not None:
         kept = record.set_aside()
         print(
