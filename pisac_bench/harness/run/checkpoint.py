@@ -255,8 +255,7 @@ def save_run(
     action_rng: np.random.Generator,
     metrics_window: list[dict[str, float]] | None = None,
 ) -> None:
-    """Checkpoint a run at an episode end: its counters, agent, replay, random streams and the
-    metrics window in progress.
+    """Checkpoint a run at an episode end: counters, agent, replay, random streams, metrics window.
 
     ``env`` is the training env (a :class:`~pisac_bench.wrappers.ProtocolEnv` or a fake with its
     ``task_random_state``); ``action_rng`` draws the collection's random actions;
