@@ -69,7 +69,15 @@ def _track(args: argparse.Namespace, *records: Any) -> int:
             raise ValueError(f"{record.dir} holds no run record (config.json missing)")
     limit = parse_env_steps(args.env_steps) if args.env_steps is not None else None
     a, b = records
-    rows = metric_tracking(a.metrics(), b.metrics(), limit)
+    lines = a.metrics(), b.metrics()
+    for record, run_lines in zip(records, lines, strict=True):
+        if not run_lines:
+            raise ValueError(
+                f"{record.dir} has no training metrics ({record.metrics_path.name} is missing or "
+                "empty: a run stopped before its first metrics window, or an imported curve); "
+                "track compares two runs' metric windows"
+            )
+    rows = metric_tracking(*lines, limit)
     evals = format_eval_pairs(a.evals(), b.evals(), limit)  # read all before printing any
     print(f"A: {args.run_a}\nB: {args.run_b}\n")
     print(format_tracking(rows, "A", "B"))

@@ -4,7 +4,8 @@ A torn metrics line past the checkpoint is rewound on resume (the resumed run th
 uninterrupted one); one that may lie before it is refused with the two ways on. A summary.json
 whose milestone disagrees with evals.json's episode returns is refused by report and leaderboard
 build, naming both values; each measured entry carries the sha256 of its record files, and
-``leaderboard validate --records`` recomputes them.
+``leaderboard validate --records`` recomputes them. A damaged field of an evals.json entry is named,
+with its entry and env steps, by resume, report, verify and leaderboard build alike.
 """
 
 from __future__ import annotations
@@ -146,6 +147,51 @@ def test_a_record_file_of_the_wrong_json_shape_is_named_by_every_reader(
             err
             == f"pisac-bench: error: {run_dir / name} is damaged: {said}; restore it from a copy, or set the run directory aside and train the run again\n"
         )
+    assert main(["leaderboard", "build", str(root), "-o", str(tmp_path / "board.json")]) == 2
+    assert said in capsys.readouterr().err and not (tmp_path / "board.json").exists()
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing written
+
+
+def _set(entry: dict, key: str, value: object) -> None:
+    entry[key] = value
+
+
+def _set_return(entry: dict, index: int, value: object) -> None:
+    entry["returns"][index] = value
+
+
+@pytest.mark.parametrize(
+    ("entry", "edit", "said"),
+    [
+        (3, lambda e: _set(e, "env_steps", "3000"), "env_steps is '3000', not a whole number >= 0"),
+        (
+            3,
+            lambda e: _set(e, "env_steps", 1000),
+            "its env_steps do not follow the entry before's (2000)",
+        ),
+        (5, lambda e: _set_return(e, 2, None), "episode 2's return is None, not a finite number"),
+        (5, lambda e: e.pop("returns"), "returns is None, not a list of episode returns"),
+        (7, lambda e: _set(e, "mean_return", "high"), "mean_return is 'high', not a finite number"),
+        (7, lambda e: _set(e, "updates", -1), "updates is -1, not a whole number >= 0"),
+    ],
+)
+def test_a_damaged_evaluation_entry_is_named_by_every_reader(tmp_path, capsys, entry, edit, said):
+    root = _copy_committed(tmp_path)
+    run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"
+    evals = json.loads((run_dir / "evals.json").read_text())
+    edit(evals[entry])
+    (run_dir / "evals.json").write_text(json.dumps(evals))
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    expected = (
+        f"pisac-bench: error: {run_dir / 'evals.json'} is damaged: its entry {entry} (the evaluation "
+        f"at {evals[entry]['env_steps']!r} env steps): {said}; restore it from a copy, or set the run "
+        "directory aside and train the run again\n"
+    )
+    resume = ["train", "--agent", "state-sac", "--task", "cartpole-swingup", "--run-dir", str(run_dir)]
+    report = ["report", str(run_dir), "--random-episodes", "0"]
+    for argv in (resume, report, ["verify", str(run_dir), "--env-steps", "1000"]):
+        assert main(argv) == 2
+        assert capsys.readouterr().err == expected
     assert main(["leaderboard", "build", str(root), "-o", str(tmp_path / "board.json")]) == 2
     assert said in capsys.readouterr().err and not (tmp_path / "board.json").exists()
     assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing written

@@ -85,3 +85,7 @@ def test_track_compares_two_runs(tmp_path, capsys):
     assert main(["track", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
     out, err = capsys.readouterr()
     assert out == "" and f"{tmp_path / 'b' / 'evals.json'} is damaged" in err
+    (tmp_path / "a" / "metrics.jsonl").write_text("")  # a run stopped before its first window
+    assert main(["track", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and f"{tmp_path / 'a'} has no training metrics (metrics.jsonl is missing" in err

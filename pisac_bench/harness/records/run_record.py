@@ -37,6 +37,7 @@ __all__ = [
     "RunRecordError",
     "atomic_write_json",
     "atomic_write_text",
+    "check_eval_entries",
     "milestones_from_evals",
     "read_json",
 ]
@@ -98,6 +99,66 @@ def read_json(path: Path, shape: type[dict] | type[list] | None = None) -> Any:
         f"{path} is damaged: {where} {type(value).__name__} JSON where {_JSON_NAMES[wanted]} "
         f"belongs; {DAMAGED_FILE_ADVICE}"
     )
+
+
+def _is_count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _is_finite_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _eval_entry_problem(entry: dict[str, Any]) -> str | None:
+    """What is wrong with one ``evals.json`` entry, or None (see :func:`check_eval_entries`)."""
+    if not _is_count(entry.get("env_steps")):
+        return f"env_steps is {entry.get('env_steps')!r}, not a whole number >= 0"
+    returns = entry.get("returns")
+    if not isinstance(returns, list) or not returns:
+        return f"returns is {returns!r}, not a list of episode returns"
+    bad = [i for i, r in enumerate(returns) if not _is_finite_number(r)]
+    if bad:
+        return f"episode {bad[0]}'s return is {returns[bad[0]]!r}, not a finite number"
+    if not _is_finite_number(entry.get("mean_return")):
+        return f"mean_return is {entry.get('mean_return')!r}, not a finite number"
+    for key in ("agent_steps", "updates"):  # None: an imported curve's, not known
+        if key in entry and entry[key] is not None and not _is_count(entry[key]):
+            return f"{key} is {entry[key]!r}, not a whole number >= 0"
+    if "milestone" in entry and not isinstance(entry["milestone"], bool):
+        return f"milestone is {entry['milestone']!r}, not true or false"
+    return None
+
+
+def check_eval_entries(evals: list[dict[str, Any]], where: str | Path) -> list[EvalEntry]:
+    """``evals`` as read from ``evals.json`` (a list of objects), checked entry by entry.
+
+    Each entry has ``env_steps`` (a whole number, larger than the entry before's), ``returns`` (a
+    non-empty list of finite numbers), a finite ``mean_return``, and where present whole-number
+    ``agent_steps`` and ``updates`` (or null) and a boolean ``milestone``.
+
+    Raises:
+        RunRecordError: the first entry that breaks this, with what is wrong and what to do.
+
+    >>> check_eval_entries([{"env_steps": 0, "returns": [1.0], "mean_return": 1.0}], "evals.json")
+    [{'env_steps': 0, 'returns': [1.0], 'mean_return': 1.0}]
+    >>> try:
+    ...     check_eval_entries([{"env_steps": 0, "returns": [1.0, None], "mean_return": 1.0}], "e")
+    ... except RunRecordError as error:
+    ...     print(str(error)[:85])
+    e is damaged: its entry 0 (the evaluation at 0 env steps): episode 1's return is None
+    """
+    previous: int | None = None
+    for index, entry in enumerate(evals):
+        problem = _eval_entry_problem(entry)
+        if problem is None and previous is not None and entry["env_steps"] <= previous:
+            problem = f"its env_steps do not follow the entry before's ({previous})"
+        if problem is not None:
+            raise RunRecordError(
+                f"{where} is damaged: its entry {index} (the evaluation at "
+                f"{entry.get('env_steps')!r} env steps): {problem}; {DAMAGED_FILE_ADVICE}"
+            )
+        previous = entry["env_steps"]
+    return evals  # type: ignore[return-value]  # checked above
 
 
 def milestones_from_evals(evals: list[EvalEntry], where: str | Path) -> dict[str, float]:
@@ -181,8 +242,10 @@ class RunRecord:
         return read_json(self.config_path, dict)
 
     def evals(self) -> list[EvalEntry]:
-        """The evaluations so far (empty if none)."""
-        return read_json(self.evals_path, list) if self.evals_path.exists() else []
+        """The evaluations so far (empty if none), checked by :func:`check_eval_entries`."""
+        if not self.evals_path.exists():
+            return []
+        return check_eval_entries(read_json(self.evals_path, list), self.evals_path)
 
     def summary(self) -> RunSummary:
         """The summary (``{"status": "running"}`` if none yet)."""
