@@ -181,10 +181,16 @@ def test_a_damaged_evaluation_entry_is_named_by_every_reader(tmp_path, capsys, e
     evals = json.loads((run_dir / "evals.json").read_text())
     edit(evals[entry])
     (run_dir / "evals.json").write_text(json.dumps(evals))
+    where = f"its entry {entry} (the evaluation at {evals[entry]['env_steps']!r} env steps): {said}"
+    _every_reader_refuses(root, run_dir / "evals.json", where, capsys)
+
+
+def _every_reader_refuses(root: Path, damaged: Path, said: str, capsys) -> None:
+    """Resume, report and verify exit 2 with ``damaged``'s message, build refuses; nothing written."""
+    run_dir = damaged.parent
     before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
     expected = (
-        f"pisac-bench: error: {run_dir / 'evals.json'} is damaged: its entry {entry} (the evaluation "
-        f"at {evals[entry]['env_steps']!r} env steps): {said}; restore it from a copy, or set the run "
+        f"pisac-bench: error: {damaged} is damaged: {said}; restore it from a copy, or set the run "
         "directory aside and train the run again\n"
     )
     resume = ["train", "--agent", "state-sac", "--task", "cartpole-swingup", "--run-dir", str(run_dir)]
@@ -192,9 +198,41 @@ def test_a_damaged_evaluation_entry_is_named_by_every_reader(tmp_path, capsys, e
     for argv in (resume, report, ["verify", str(run_dir), "--env-steps", "1000"]):
         assert main(argv) == 2
         assert capsys.readouterr().err == expected
-    assert main(["leaderboard", "build", str(root), "-o", str(tmp_path / "board.json")]) == 2
-    assert said in capsys.readouterr().err and not (tmp_path / "board.json").exists()
+    board = root.parent / "board.json"
+    assert main(["leaderboard", "build", str(root), "-o", str(board)]) == 2
+    assert said in capsys.readouterr().err and not board.exists()
     assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing written
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "said"),
+    [
+        ("status", 7, "its status is 7, not one of running, finished, failed"),
+        ("status", None, "it has no status"),
+        ("milestones", [1, 2], "its milestones is [1, 2], not an object of env steps to finite returns"),
+        (
+            "milestones",
+            {"100k": 5.0},
+            "its milestones is {'100k': 5.0}, not an object of env steps to finite returns",
+        ),
+        ("env_steps", 1.5, "its env_steps is 1.5, not a whole number >= 0"),
+        (
+            "last_eval_mean_return",
+            "n/a",
+            "its last_eval_mean_return is 'n/a', not a finite number or null",
+        ),
+    ],
+)
+def test_a_damaged_summary_field_is_named_by_every_reader(tmp_path, capsys, key, value, said):
+    root = _copy_committed(tmp_path)
+    run_dir = root / "state-sac" / "cartpole-swingup" / "seed_0"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    if value is None:
+        del summary[key]
+    else:
+        summary[key] = value
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+    _every_reader_refuses(root, run_dir / "summary.json", said, capsys)
 
 
 def test_a_config_whose_identity_is_not_an_object_is_refused_on_resume(tmp_path, capsys):

@@ -97,6 +97,35 @@ def test_the_cpu_is_named_and_blamed_only_where_it_differs(record, capsys):
     assert "cpu: record not recorded, " in out and "the CPU differs" not in out
 
 
+@pytest.mark.parametrize(
+    ("where", "key", "value", "said"),
+    [
+        ("top", "torch_threads", "two", "torch_threads must be an int >= 1, got 'two'"),
+        ("config", "eval_episodes", 0, "eval_episodes must be an int >= 1, got 0"),
+        (
+            "config",
+            "agent",
+            None,
+            "missing 1 required positional argument: 'agent'",
+        ),
+    ],
+)
+def test_a_config_it_cannot_rerun_is_named_before_anything_runs(record, capsys, where, key, value, said):
+    config = json.loads((record / "config.json").read_text())
+    target = config if where == "top" else config["config"]
+    if value is None:
+        del target[key]  # a required field gone
+    else:
+        target[key] = value
+    (record / "config.json").write_text(json.dumps(config))
+    assert main(["verify", str(record), "--env-steps", "1000"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(
+        f"pisac-bench: error: {record / 'config.json'} holds a run config this pisac-bench"
+    )
+    assert said in err and "restore it from a copy, or verify it with the version that made it" in err
+
+
 def test_on_the_fake_env_and_bad_input(tmp_path, capsys):
     run_dir = tmp_path / "fake"
     train(LEARNING, run_dir, progress=False, env_factory=make_fake_env)

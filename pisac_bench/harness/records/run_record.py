@@ -38,6 +38,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "check_eval_entries",
+    "check_summary",
     "milestones_from_evals",
     "read_json",
 ]
@@ -161,6 +162,67 @@ def check_eval_entries(evals: list[dict[str, Any]], where: str | Path) -> list[E
     return evals  # type: ignore[return-value]  # checked above
 
 
+def _is_finite_or_none(value: Any) -> bool:
+    return value is None or _is_finite_number(value)
+
+
+def _is_milestones(value: Any) -> bool:
+    return isinstance(value, dict) and all(
+        isinstance(k, str) and k.isdigit() and _is_finite_number(v) for k, v in value.items()
+    )
+
+
+#: What each ``summary.json`` field must be where present, and how a message says it.
+_SUMMARY_FIELDS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "status": (lambda v: v in STATUSES, "one of " + ", ".join(STATUSES)),
+    "reason": (lambda v: v is None or isinstance(v, str), "text or null"),
+    "agent": (lambda v: isinstance(v, str), "text"),
+    "task": (lambda v: isinstance(v, str), "text"),
+    "off_protocol": (lambda v: isinstance(v, bool), "true or false"),
+    "milestones": (_is_milestones, "an object of env steps to finite returns"),
+    "agent_state_sha256": (lambda v: isinstance(v, str), "text"),
+    **{
+        key: (_is_count, "a whole number >= 0")
+        for key in ("seed", "budget_env_steps", "env_steps", "agent_steps", "updates", "evals")
+    },
+    **{
+        key: (_is_finite_or_none, "a finite number or null")
+        for key in (
+            "last_eval_mean_return",
+            "wall_s_this_session",
+            "train_agent_steps_per_s_this_session",
+            "eval_wall_s_this_session",
+            "updated_unix_s",
+        )
+    },
+}
+
+
+def check_summary(summary: dict[str, Any], where: str | Path) -> RunSummary:
+    """``summary`` as read from ``summary.json`` (an object), checked field by field.
+
+    ``status`` must be there; every other field of :class:`RunSummary` is checked where present
+    (records of older versions lack some), and fields it does not know are left alone.
+
+    Raises:
+        RunRecordError: the first field that is not what it must be, named with its value.
+
+    >>> check_summary({"status": "finished", "milestones": {"100000": 512.5}}, "s")["status"]
+    'finished'
+    >>> try:
+    ...     check_summary({"status": "finished", "milestones": [512.5]}, "s")
+    ... except RunRecordError as error:
+    ...     print(str(error)[:85])
+    s is damaged: its milestones is [512.5], not an object of env steps to finite returns
+    """
+    missing = "status" not in summary
+    for key, (valid, wanted) in _SUMMARY_FIELDS.items():
+        if missing or (key in summary and not valid(summary[key])):
+            said = "it has no status" if missing else f"its {key} is {summary[key]!r}, not {wanted}"
+            raise RunRecordError(f"{where} is damaged: {said}; {DAMAGED_FILE_ADVICE}")
+    return summary  # type: ignore[return-value]  # checked above
+
+
 def milestones_from_evals(evals: list[EvalEntry], where: str | Path) -> dict[str, float]:
     """``{"100000": score}``: each milestone's score, the mean of its per-episode returns.
 
@@ -248,9 +310,9 @@ class RunRecord:
         return check_eval_entries(read_json(self.evals_path, list), self.evals_path)
 
     def summary(self) -> RunSummary:
-        """The summary (``{"status": "running"}`` if none yet)."""
+        """The summary (``{"status": "running"}`` if none yet), checked by :func:`check_summary`."""
         if self.summary_path.exists():
-            return read_json(self.summary_path, dict)
+            return check_summary(read_json(self.summary_path, dict), self.summary_path)
         return {"status": "running", "reason": None}
 
     def checked_milestones(self) -> dict[str, float]:

@@ -21,10 +21,11 @@ from typing import Any
 from pisac_bench.doctor import cpu_label, package_versions
 from pisac_bench.harness.records.run_record import RunRecord, RunRecordError
 from pisac_bench.harness.records.types import EvalEntry
-from pisac_bench.harness.run.config import RunConfig
+from pisac_bench.harness.run.config import RunConfig, check_counts
 from pisac_bench.harness.run.interrupt import sigint_stops_at_once
 from pisac_bench.harness.run.setup import EnvFactory
 from pisac_bench.numerics import numerics_differences
+from pisac_bench.validation import positive_int
 
 __all__ = [
     "Verification",
@@ -99,7 +100,21 @@ def verification_config(record: RunRecord, env_steps: int | None) -> RunConfig:
             f"{record.config_path} has config fields {unknown} that this pisac-bench does not know; "
             "verify it with the version that made it"
         )
-    config = RunConfig(**given)
+    try:
+        config = RunConfig(**given)
+        threads = saved.get("torch_threads", config.torch_threads)
+        config = dataclasses.replace(
+            config,
+            device=saved.get("device", config.device),
+            torch_threads=None if threads is None else positive_int(threads, "torch_threads"),
+        )
+        check_counts(config)
+    except (TypeError, ValueError) as error:  # the checks train makes of each count
+        raise RunRecordError(
+            f"{record.config_path} holds a run config this pisac-bench refuses ({error}): the file "
+            "was edited or damaged, or made by another version; restore it from a copy, or verify "
+            "it with the version that made it"
+        ) from error
     reached = int(record.summary().get("env_steps") or 0)
     if env_steps is None:  # the first checkpoint interval, within the budget
         target = min(config.checkpoint_every_env_steps, config.budget_env_steps)
@@ -113,8 +128,6 @@ def verification_config(record: RunRecord, env_steps: int | None) -> RunConfig:
     return dataclasses.replace(
         config,
         budget_env_steps=target,
-        device=saved.get("device", config.device),
-        torch_threads=saved.get("torch_threads", config.torch_threads),
         video_env_steps=(),
         tensorboard=False,
         max_wall_s=None,
