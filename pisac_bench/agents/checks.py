@@ -20,6 +20,7 @@ __all__ = [
     "checked_act",
     "checked_bind",
     "checked_metrics",
+    "checked_state_dict",
     "checked_update",
     "class_path",
     "metrics_to_floats",
@@ -105,6 +106,23 @@ def checked_bind(agent: Any, context: RunContext) -> bool:
             f"{class_path(agent)}.bind_run_context raised {type(error).__name__}: {error}"
         ) from error
     return True
+
+
+def checked_state_dict(agent: Any) -> dict[str, Any]:
+    """``agent.state_dict()``, checked to be a dict.
+
+    Raises:
+        AgentError: ``state_dict`` raised or returned something else than a dict.
+    """
+    try:
+        state = agent.state_dict()
+    except Exception as error:
+        raise AgentError(
+            f"{class_path(agent)}.state_dict raised {type(error).__name__}: {error}"
+        ) from error
+    if not isinstance(state, dict):
+        raise AgentError(f"{class_path(agent)}.state_dict returned {type(state).__name__}, not a dict")
+    return state
 
 
 def metrics_to_floats(metrics: Mapping[str, Any]) -> dict[str, float]:

@@ -59,6 +59,28 @@ class NaNLossAgent(RandomStateAgent):
         return {"loss/critic": float("nan")}
 
 
+class UnsaveableStateAgent(RandomStateAgent):
+    def state_dict(self):
+        return {**super().state_dict(), "schedule": lambda step: 0.99**step}
+
+
+class GeneratorStateAgent(RandomStateAgent):
+    """Saves (the generator pickles), but a checkpoint loads with weights_only=True."""
+
+    def state_dict(self):
+        return {**super().state_dict(), "generator": self.rng}
+
+
+class RaisingStateAgent(RandomStateAgent):
+    def state_dict(self):
+        raise KeyError("actor")
+
+
+class ListStateAgent(RandomStateAgent):
+    def state_dict(self):
+        return [self.updates]
+
+
 class MissingMethods:
     def act(self, obs, *, explore):
         return obs

@@ -31,6 +31,10 @@ def test_module_class_agent_is_driven_through_the_contract():
         ("NaNActionAgent", "non-finite action"),
         ("RaisingAgent", "update raised KeyError: \"no such tensor 'next_obs'\""),
         ("NaNLossAgent", "non-finite metrics {'loss/critic': nan}"),
+        ("UnsaveableStateAgent", "checkpoint cannot hold: it cannot be written .AttributeError"),
+        ("GeneratorStateAgent", "checkpoint cannot hold: it cannot be read back .UnpicklingError"),
+        ("RaisingStateAgent", "state_dict raised KeyError: 'actor'"),
+        ("ListStateAgent", "state_dict returned list, not a dict"),
     ],
 )
 def test_broken_agents_get_clear_errors(cls, message):

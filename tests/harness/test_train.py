@@ -105,6 +105,8 @@ def test_milestone_is_marked(tmp_path):
         ("WrongShapeAgent", r"action of shape \(3,\)"),
         ("RaisingAgent", "update raised KeyError"),
         ("NaNAfterAgent", "non-finite training metrics"),
+        ("UnsaveableStateAgent", "state_dict returned state that a checkpoint cannot hold"),
+        ("GeneratorStateAgent", "checkpoint cannot hold: it cannot be read back"),
     ],
 )
 def test_broken_agent_fails_the_run_with_its_reason(tmp_path, agent, message):
@@ -115,8 +117,11 @@ def test_broken_agent_fails_the_run_with_its_reason(tmp_path, agent, message):
     summary = record.summary()
     assert summary["status"] == "failed" and "agent error" in summary["reason"]
     assert "Traceback (most recent call last)" in (run_dir / "traceback.txt").read_text()
-    if agent in ("RaisingAgent", "NaNAfterAgent"):  # the others fail in the first evaluation
+    if agent in ("RaisingAgent", "NaNAfterAgent", "UnsaveableStateAgent", "GeneratorStateAgent"):
+        # (the others fail in the first evaluation; a state at the first checkpoint, after some)
         assert record.evals()[0]["env_steps"] == 0, "what was written before the failure is kept"
+    if "State" in agent:  # refused before a checkpoint is written
+        assert not (run_dir / "checkpoint").exists() and not (run_dir / "checkpoint.tmp").exists()
     assert record.config()["identity"]["agent"] == f"{M}:{agent}"
 
 

@@ -23,6 +23,7 @@ from pisac_bench.agents.checks import (
     checked_act,
     checked_bind,
     checked_metrics,
+    checked_state_dict,
     checked_update,
 )
 from pisac_bench.agents.context import RunContext
@@ -34,7 +35,7 @@ from pisac_bench.harness.run.agent_setup import (
     agent_pretrain_updates,
     build_agent,
 )
-from pisac_bench.harness.run.checkpoint import LoopState
+from pisac_bench.harness.run.checkpoint import LoopState, check_state_loads
 from pisac_bench.harness.run.config import RunConfig, resolve_run
 from pisac_bench.harness.run.setup import EnvFactory, default_env_factory, run_protocol
 from pisac_bench.replay import replay_for_spaces
@@ -194,8 +195,10 @@ def _drive(
             buffer.add_reset(obs)
     context.set_phase("evaluation")
     checked_act(agent, obs, explore=False, action_space=action_space)
+    state = checked_state_dict(agent)
+    check_state_loads(agent, state)  # what a checkpoint writes and reads
     try:
-        agent.load_state_dict(agent.state_dict())
+        agent.load_state_dict(state)
     except Exception as error:
         raise AgentError(
             f"state_dict round trip of {type(agent).__name__} failed: {type(error).__name__}: {error}"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import shutil
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pisac_bench.agents.checks import AgentError, checked_state_dict, class_path
 from pisac_bench.harness.records.run_record import atomic_write_json
 from pisac_bench.harness.records.storage import file_sha256, writing
 
@@ -139,7 +141,7 @@ def checkpoint_bytes_estimate(agent: Any, buffer: Any, slots: int) -> int:
     """
     frame_bytes = int(np.prod(buffer.frame_shape)) * np.dtype(buffer.frame_dtype).itemsize
     frames = min(int(slots), int(buffer.capacity)) * frame_bytes
-    return _tensor_bytes(agent.state_dict()) + _tensor_bytes(buffer.state_arrays()) + frames
+    return _tensor_bytes(checked_state_dict(agent)) + _tensor_bytes(buffer.state_arrays()) + frames
 
 
 def save_checkpoint(directory: Path, state: dict[str, Any], frames: np.ndarray) -> None:
@@ -246,6 +248,48 @@ def load_checkpoint(directory: Path) -> tuple[dict[str, Any], np.ndarray]:
     return state, frames
 
 
+def _unpickler_reason(message: str) -> str:
+    r"""The line of a ``torch.load``/``torch.save`` error that names the object, else its first line.
+
+    >>> _unpickler_reason("Weights only load failed. ...\n\tWeightsUnpickler error: Unsupported "
+    ...                   "global: GLOBAL numpy.random.X was not an allowed global by default. Please")
+    'Unsupported global: GLOBAL numpy.random.X was not an allowed global by default'
+    >>> _unpickler_reason("Can't pickle local object 'f.<locals>.<lambda>'")
+    "Can't pickle local object 'f.<locals>.<lambda>'"
+    """
+    lines = [line.strip() for line in message.splitlines() if line.strip()]
+    for line in lines:
+        if line.startswith("WeightsUnpickler error:"):
+            return line.removeprefix("WeightsUnpickler error:").strip().split(". ")[0]
+    return lines[0] if lines else ""
+
+
+def check_state_loads(agent: Any, state: dict[str, Any]) -> None:
+    """Check that ``agent``'s ``state`` comes back from a checkpoint, in memory.
+
+    Written by ``torch.save`` and read by ``torch.load(weights_only=True)``, as :func:`save_run`
+    and :func:`restore_run` do; the agent's part alone (the rest is the harness's own).
+
+    Raises:
+        AgentError: it cannot be written, or not read back: which, and what to keep in a state.
+    """
+    memory = io.BytesIO()
+    step = "written"
+    try:
+        torch.save(_to_tensors(state), memory)
+        step = "read back"
+        memory.seek(0)
+        torch.load(memory, map_location="cpu", weights_only=True)
+    except Exception as error:
+        said = _unpickler_reason(str(error))
+        raise AgentError(
+            f"{class_path(agent)}.state_dict returned state that a checkpoint cannot hold: it cannot "
+            f"be {step} ({type(error).__name__}: {said}); keep tensors, arrays, numbers, text, "
+            "lists and dicts in it (an optimizer's or a generator's own state, not the object), "
+            "no functions, open files or locks"
+        ) from error
+
+
 def save_run(
     directory: Path,
     loop: LoopState,
@@ -261,14 +305,16 @@ def save_run(
     ``task_random_state``); ``action_rng`` draws the collection's random actions;
     ``metrics_window`` holds each update's metrics (floats) since the last metrics line.
     """
+    agent_state = checked_state_dict(agent)
     state = {
         "loop": dataclasses.asdict(loop),
-        "agent": agent.state_dict(),
+        "agent": agent_state,
         "replay": buffer.state_arrays(),
         "task_random": env.task_random_state(),
         "action_rng": action_rng.bit_generator.state,
         "metrics_window": [dict(row) for row in metrics_window or []],
     }
+    check_state_loads(agent, agent_state)
     save_checkpoint(directory, state, buffer.stored_frames)
 
 

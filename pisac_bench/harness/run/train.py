@@ -26,7 +26,13 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from pisac_bench.agents.checks import AgentError, checked_act, checked_bind, checked_update
+from pisac_bench.agents.checks import (
+    AgentError,
+    checked_act,
+    checked_bind,
+    checked_state_dict,
+    checked_update,
+)
 from pisac_bench.agents.device import torch_threads, torch_threads_while, tune_cpu_allocator
 from pisac_bench.harness.records.run_lock import own_run_dir
 from pisac_bench.harness.records.run_record import MetricWriter, RunRecord
@@ -379,7 +385,7 @@ def _train_owned(
             record.write_metrics(session.metrics.lines)
             summary = session.summary("running" if stopped else "finished", stopped)
             if stopped is None:
-                summary["agent_state_sha256"] = state_sha256(run.built.agent.state_dict())
+                summary["agent_state_sha256"] = state_sha256(checked_state_dict(run.built.agent))
             record.write_summary(summary)
             return summary
         finally:
