@@ -126,6 +126,20 @@ def test_a_config_it_cannot_rerun_is_named_before_anything_runs(record, capsys, 
     assert said in err and "restore it from a copy, or verify it with the version that made it" in err
 
 
+def test_a_damaged_evaluation_is_refused_before_the_rerun(record, capsys, monkeypatch):
+    def no_rerun(*args, **kwargs):
+        raise AssertionError("verify reran a record whose evaluations it cannot compare")
+
+    monkeypatch.setattr("pisac_bench.harness.run.train.train", no_rerun)
+    evals = json.loads((record / "evals.json").read_text())
+    evals[1]["returns"][0] = "lost"
+    (record / "evals.json").write_text(json.dumps(evals))
+    assert main(["verify", str(record), "--env-steps", "1000"]) == 2
+    assert "its entry 1 (the evaluation at 1000 env steps): episode 0's return is 'lost'" in (
+        capsys.readouterr().err
+    )
+
+
 def test_on_the_fake_env_and_bad_input(tmp_path, capsys):
     run_dir = tmp_path / "fake"
     train(LEARNING, run_dir, progress=False, env_factory=make_fake_env)

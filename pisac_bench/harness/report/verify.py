@@ -209,12 +209,13 @@ def verify_run(
     record = RunRecord(run_dir)
     config = verification_config(record, env_steps)
     saved = record.config()
+    # read (and check) the record's evaluations before the rerun, which may take hours
+    recorded = [e for e in record.evals() if e["env_steps"] <= config.budget_env_steps]
     with tempfile.TemporaryDirectory(prefix="pisac-bench-verify-") as work, sigint_stops_at_once():
         rerun_dir = Path(work) / "run"
         train(config, rerun_dir, progress=False, env_factory=env_factory, collection_only=True)
         rerun = RunRecord(rerun_dir)
         rerun_config, rerun_evals = rerun.config(), rerun.evals()
-    recorded = [e for e in record.evals() if e["env_steps"] <= config.budget_env_steps]
     compared, difference = _first_difference(recorded, rerun_evals)
     here, there = package_versions(), saved.get("versions", {})
     versions = {
