@@ -177,7 +177,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _export_curves(args: argparse.Namespace) -> int:
-    from pisac_bench.leaderboards.curves import curves_from_records, curves_from_reference, write_curves
+    from pisac_bench.leaderboards.curves import (
+        curves_from_records,
+        curves_from_reference,
+        select_curves,
+        write_curves,
+    )
 
     curves = curves_from_records(args.curves) if args.curves else {}
     if args.reference_dir:
@@ -186,6 +191,8 @@ def _export_curves(args: argparse.Namespace) -> int:
         if clash:
             raise ValueError(f"run records and reference curves both give {clash[0]}")
         curves.update(reference)
+    max_env_steps = None if args.max_env_steps is None else _budget(args.max_env_steps)
+    curves = select_curves(curves, args.agent or None, args.tasks or None, max_env_steps)
     text = write_curves(curves, args.output)
     if args.output is None:
         print(text, end="")
@@ -315,9 +322,16 @@ def _add_reading_commands(cmds: Any) -> None:
         default=None,
         help="with --curves: also the DrQ and DrQ-v2 per-seed curves of this reference directory",
     )
+    p.add_argument(
+        "--max-env-steps",
+        default=None,
+        help="with --curves: only the points up to these env steps (e.g. 500k)",
+    )
     p.add_argument("--format", choices=["rliable", "model-index"], default="rliable")
-    p.add_argument("--agent", nargs="*", default=None, help="agents (model-index: exactly one)")
-    p.add_argument("--tasks", nargs="*", default=None)
+    p.add_argument(
+        "--agent", nargs="*", default=None, help="agents (model-index: exactly one; --curves: these)"
+    )
+    p.add_argument("--tasks", nargs="*", default=None, help="tasks (--curves: these)")
     p.add_argument("-o", "--output", default=None)
     p.set_defaults(func=_cmd_export)
 

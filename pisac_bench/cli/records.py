@@ -37,6 +37,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
         args.random_episodes,
         args.references,
         args.reference_agents,
+        args.reference_curves,
+        args.reference_curve_agents,
     )
     return 0
 
@@ -155,6 +157,20 @@ def add_parsers(sub: Any) -> None:
         nargs="+",
         default=["DrQ", "DrQ-v2"],
         help="the agents of --references to show (default: DrQ DrQ-v2)",
+    )
+    p.add_argument(
+        "--reference-curves",
+        default=None,
+        metavar="CSV",
+        help="a long curves CSV (e.g. leaderboards/sources/reference_curves.csv, DrQ's and "
+        "DrQ-v2's per-seed curves) whose seeds to draw in the learning curves of main-protocol "
+        "runs: each agent's mean and its lowest to highest seed",
+    )
+    p.add_argument(
+        "--reference-curve-agents",
+        nargs="+",
+        default=None,
+        help="the agents of --reference-curves to draw (default: all of the file's)",
     )
     p.set_defaults(func=_cmd_report)
 

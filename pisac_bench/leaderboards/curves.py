@@ -53,6 +53,7 @@ __all__ = [
     "format_imported",
     "import_curves",
     "read_curves",
+    "select_curves",
     "write_curves",
 ]
 
@@ -188,6 +189,44 @@ def write_curves(
         with writing(Path(path), "writing the curves"):
             atomic_write_text(Path(path), text)
     return text
+
+
+def select_curves(
+    curves: Curves,
+    agents: Iterable[str] | None = None,
+    tasks: Iterable[str] | None = None,
+    max_env_steps: int | None = None,
+) -> Curves:
+    """The curves of ``agents`` on ``tasks`` (None: all), with their points up to ``max_env_steps``.
+
+    A curve left with no point is dropped.
+
+    Raises:
+        ValueError: an agent or task named that no curve has (the ones there are listed).
+
+    Example:
+        >>> c = {("DrQ", "cheetah-run", 0): {0: 1.0, 4000: 2.0}, ("x", "cheetah-run", 0): {0: 3.0}}
+        >>> select_curves(c, agents=["DrQ"], max_env_steps=1000)
+        {('DrQ', 'cheetah-run', 0): {0: 1.0}}
+    """
+    for what, wanted, present in (
+        ("agent", agents, {key[0] for key in curves}),
+        ("task", tasks, {key[1] for key in curves}),
+    ):
+        unknown = sorted(set(wanted or ()) - present)
+        if unknown:
+            raise ValueError(
+                f"no curve of {what} {', '.join(map(repr, unknown))}; the curves have: "
+                f"{', '.join(sorted(present))}"
+            )
+    kept: Curves = {}
+    for key, curve in curves.items():
+        if (agents is not None and key[0] not in agents) or (tasks is not None and key[1] not in tasks):
+            continue
+        points = {s: v for s, v in curve.items() if max_env_steps is None or s <= max_env_steps}
+        if points:
+            kept[key] = points
+    return kept
 
 
 def curves_from_records(paths: Iterable[str | Path]) -> Curves:

@@ -1,7 +1,8 @@
 """The report's learning curves, one figure per task.
 
-Each agent's mean return over seeds against env steps, with the paper's scores, the references and
-the random policy's line.
+Each agent's mean return over seeds against env steps, with the paper's scores, the references
+(reported scores, and per-seed curves: :mod:`~pisac_bench.harness.report.reference_curves`) and the
+random policy's line.
 """
 
 from __future__ import annotations
@@ -14,8 +15,10 @@ from typing import Any
 import numpy as np
 
 from pisac_bench.harness.records.storage import save_figure, writing
+from pisac_bench.harness.report.reference_curves import curve_bands, plot_curve_bands
 from pisac_bench.harness.report.references import ReferenceScore
 from pisac_bench.harness.report.runs import RunData
+from pisac_bench.leaderboards.curves import Curves
 from pisac_bench.tasks import DEFAULT_PROTOCOL, TaskSpec
 
 __all__ = ["dodge_offsets", "learning_curve_figure", "plot_learning_curves"]
@@ -99,10 +102,13 @@ def learning_curve_figure(
     agents: Mapping[str, Sequence[RunData]],
     random_returns: Mapping[str, Sequence[float]] | None = None,
     references: Mapping[str, Sequence[ReferenceScore]] | None = None,
+    reference_curves: Curves | None = None,
 ) -> Any:
     """The matplotlib figure of one task's curves, as :func:`plot_learning_curves` saves it.
 
     ``agents`` maps each agent's name to its runs of ``task`` (each with at least one evaluation).
+    ``reference_curves``: per-seed curves of other agents, drawn up to where the runs reach
+    (:func:`~pisac_bench.harness.report.reference_curves.curve_bands`).
     The legend sits below the axes, so that it hides no curve or marker. The caller closes the
     figure (``matplotlib.pyplot.close``). It keeps matplotlib's backend (a notebook's stays inline).
     """
@@ -117,6 +123,8 @@ def learning_curve_figure(
         ax.axhline(floor, color="grey", linestyle="--", linewidth=1, label="random policy")
     first = next(iter(agents.values()))[0]
     _plot_paper_scores(ax, first.spec, reached_env_steps)
+    if reference_curves and first.protocol == DEFAULT_PROTOCOL:
+        plot_curve_bands(ax, curve_bands(reference_curves, first.task, reached_env_steps))
     if references and first.protocol == DEFAULT_PROTOCOL:
         _plot_references(ax, references.get(first.task, ()), reached_env_steps)
     ax.set_xlabel("env steps")
@@ -135,13 +143,15 @@ def plot_learning_curves(
     out_dir: str | Path,
     random_returns: Mapping[str, Sequence[float]] | None = None,
     references: Mapping[str, Sequence[ReferenceScore]] | None = None,
+    reference_curves: Curves | None = None,
 ) -> list[Path]:
     """One PNG per task: mean evaluation return vs env steps, mean ± std over seeds per agent.
 
     The paper's PI-SAC scores are marked at 100k and 500k env steps when the curves reach half of
     that budget (a short run's curve is not squeezed against the axis); ``random_returns`` adds the
     random policy's mean return per task as a dashed line, ``references`` the reported scores
-    (:func:`reference_scores`) on the tasks of main-protocol runs.
+    (:func:`reference_scores`) and ``reference_curves`` other agents' per-seed curves, on the tasks
+    of main-protocol runs.
     """
     import matplotlib
 
@@ -157,7 +167,7 @@ def plot_learning_curves(
             by_task[run.task_label][run.agent].append(run)
     paths = []
     for task, agents in sorted(by_task.items()):
-        fig = learning_curve_figure(task, agents, random_returns, references)
+        fig = learning_curve_figure(task, agents, random_returns, references, reference_curves)
         path = out / f"{next(iter(agents.values()))[0].file_stem}.png"
         save_figure(fig, path, dpi=100, bbox_inches="tight")
         plt.close(fig)
