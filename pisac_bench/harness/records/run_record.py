@@ -215,11 +215,13 @@ def check_summary(summary: dict[str, Any], where: str | Path) -> RunSummary:
     ...     print(str(error)[:85])
     s is damaged: its milestones is [512.5], not an object of env steps to finite returns
     """
-    missing = "status" not in summary
+    if "status" not in summary:
+        raise RunRecordError(f"{where} is damaged: it has no status; {DAMAGED_FILE_ADVICE}")
     for key, (valid, wanted) in _SUMMARY_FIELDS.items():
-        if missing or (key in summary and not valid(summary[key])):
-            said = "it has no status" if missing else f"its {key} is {summary[key]!r}, not {wanted}"
-            raise RunRecordError(f"{where} is damaged: {said}; {DAMAGED_FILE_ADVICE}")
+        if key in summary and not valid(summary[key]):
+            raise RunRecordError(
+                f"{where} is damaged: its {key} is {summary[key]!r}, not {wanted}; {DAMAGED_FILE_ADVICE}"
+            )
     return summary  # type: ignore[return-value]  # checked above
 
 
