@@ -39,6 +39,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from pisac_bench.harness.run.options import run_config_from_args
     from pisac_bench.harness.run.sweep import plan_sweep, run_sweep
 
+    if args.workers < 1:  # refused before the sweep's first line
+        raise ValueError(f"--workers must be 1 or more (runs in parallel), got {args.workers}")
     template = run_config_from_args(args, args.agents[0], args.tasks[0], args.seeds[0])
     plan = plan_sweep(args.agents, args.tasks, args.seeds, template, args.root)
     print(f"sweep of {len(plan)} runs under {args.root} ({args.backend} backend)")

@@ -104,6 +104,13 @@ def test_the_cli_refuses_a_bad_grid_with_nothing_written(tmp_path, capsys):
     assert err.startswith("pisac-bench: error: the sweep was not started: 1 of its 2 runs cannot start")
     assert "sca cartpole-swingup seed 0: unknown agent 'sca'" in err and "Traceback" not in err
     assert not root.exists()
+    assert main([*argv[:3], *argv[4:], "--env-steps", "9k", "--root", str(root), "--workers", "0"]) == 2
+    out, err = capsys.readouterr()
+    assert (
+        out == ""
+        and err == "pisac-bench: error: --workers must be 1 or more (runs in parallel), got 0\n"
+    )
+    assert not root.exists()
 
 
 def test_failed_run_is_reported_not_raised(tmp_path):
