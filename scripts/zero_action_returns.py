@@ -20,27 +20,9 @@ import argparse
 import sys
 
 import numpy as np
-from gymnasium import spaces
 
-from pisac_bench.harness.evaluation.episodes import evaluate_sequential
-from pisac_bench.seeding import eval_episode_seed
+from pisac_bench.harness.evaluation.baselines import zero_action_returns
 from pisac_bench.tasks import get_task
-from pisac_bench.wrappers import make_env
-
-
-def zero_action_returns(task: str, episodes: int, seed: int = 0) -> list[float]:
-    """Returns ``(episodes,)`` of the all-zero action on ``task``, from a run's first-evaluation seeds."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {episodes}")
-    env = make_env(task, obs="states")
-    space = env.action_space
-    assert isinstance(space, spaces.Box), space  # every benchmark task has Box actions
-    zeros = np.zeros(space.shape, dtype=np.float32)
-    try:
-        seeds = [eval_episode_seed(seed, 0, k) for k in range(episodes)]
-        return evaluate_sequential(env, lambda _obs: zeros, seeds)
-    finally:
-        env.close()
 
 
 def main(argv: list[str] | None = None) -> int:
