@@ -16,6 +16,10 @@ setting                        value            what it pins
                                                 SSE2 without ``rcpps``/``rsqrtps``, the one
                                                 branch MKL documents as the same on Intel
                                                 and non-Intel CPUs (``AVX2`` is Intel-only)
+``MKL_ENABLE_INSTRUCTIONS``    ``AVX2``         MKL's dispatch outside that branch: its vector
+                                                math (torch's ``exp``, ``log``, ``tanh``,
+                                                ``erf``, ``sin``, ``sqrt``) runs its AVX2 code
+                                                on an Intel CPU with AVX-512 too
 ``ATEN_CPU_CAPABILITY``        ``avx2``         torch's own vector kernels (elementwise ops,
                                                 reductions, Adam)
 ``ONEDNN_MAX_CPU_ISA``         ``AVX2``         oneDNN, where anything still reaches it
@@ -39,6 +43,13 @@ torch's default Adam takes its denominators' square roots that way; its fused CP
 them from ATen's own vector code, which is exact, so portable mode builds fused Adams. An agent
 of one's own that calls ``torch.sqrt`` (or ``Tensor.sqrt``) is not portable;
 ``x * torch.rsqrt(x)`` is.
+
+The rest of MKL's vector math that torch reaches (``exp``, ``log``, ``tanh``, ``erf``, ``sin``
+of float tensors: the policies' squashing and log-probabilities) is not correctly rounded either
+(1.0 %, 8.2 %, 0.01 %, 1.4 % and 5.3 % of 1,000,000 uniform floats differ from the rounded
+float64 result), but it gives the same bits in MKL's generic code (what it runs on AMD CPUs) and
+in its SSE4.2 and AVX2 code (emulated Intel Haswell). Its AVX-512 code, which it would pick on an
+Intel Xeon, cannot be emulated here, so ``MKL_ENABLE_INSTRUCTIONS=AVX2`` keeps MKL off it.
 
 The environment settings must be in force before torch (and MKL, numpy, Mesa) load: the
 command line sets them and restarts itself once (:func:`restart_with_settings`), saying so on
@@ -85,6 +96,7 @@ MODES = ("fast", "portable")
 #: The environment of portable mode (see the module docstring for what each pins).
 PORTABLE_SETTINGS: dict[str, str] = {
     "MKL_CBWR": "COMPATIBLE",
+    "MKL_ENABLE_INSTRUCTIONS": "AVX2",
     "ATEN_CPU_CAPABILITY": "avx2",
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
@@ -92,7 +104,7 @@ PORTABLE_SETTINGS: dict[str, str] = {
     "LP_NATIVE_VECTOR_WIDTH": "128",
 }
 #: Every variable that moves a run's numerics, recorded in ``config.json`` whatever the mode.
-RECORDED_SETTINGS = (*PORTABLE_SETTINGS, "MKL_ENABLE_INSTRUCTIONS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+RECORDED_SETTINGS = (*PORTABLE_SETTINGS, "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: /proc/cpuinfo flags that decide which kernels the libraries pick.
 RELEVANT_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "amx_bf16")
 #: Set in the restarted process, so that a restart happens at most once.

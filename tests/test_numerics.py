@@ -37,6 +37,7 @@ IN_FORCE_HERE = not missing_settings("portable")
 def test_portable_settings_pin_each_library():
     settings = settings_for("portable")
     assert settings["MKL_CBWR"] == "COMPATIBLE"  # MKL's one branch documented for non-Intel CPUs too
+    assert settings["MKL_ENABLE_INSTRUCTIONS"] == "AVX2"  # MKL's vector math: no AVX-512 code
     assert settings["ATEN_CPU_CAPABILITY"] == "avx2"
     assert settings["GALLIUM_OVERRIDE_CPU_CAPS"] == "sse4.1"
     assert "X86_V4" in settings["NPY_DISABLE_CPU_FEATURES"].split()

@@ -149,3 +149,49 @@ def test_the_renderer_differs_across_cpus_without_its_pin_and_not_with_it():
     pinned = {cpu: _frames_digest(cpu, pinned=True) for cpu in EMULATED_CPUS}
     assert len(set(pinned.values())) == 1, pinned
     assert all(len(d) == len(hashlib.sha256().hexdigest()) for d in pinned.values())
+
+
+#: MKL's vector math as torch reaches it (float tensors: the policies' squashing and
+#: log-probabilities), on fixed inputs, then a GEMM, for which MKL_VERBOSE names the code MKL
+#: dispatched. ``sqrt`` is left out: QEMU computes the ``rsqrtps`` it starts from exactly.
+_VECTOR_MATH = (
+    "import hashlib, torch\n"
+    "torch.manual_seed(0)\n"
+    "x = torch.rand(50000) * 4 - 2\n"
+    "out = [torch.exp(x), torch.log(x.abs() + 1e-3), torch.tanh(x), torch.erf(x), torch.sin(x)]\n"
+    "print(' '.join(hashlib.sha256(y.numpy().tobytes()).hexdigest()[:16] for y in out))\n"
+    "torch.rand(64, 64) @ torch.rand(64, 64)\n"
+)
+
+
+def _vector_math(cpu: str | None, mkl_instructions: str, *, cbwr: bool = True) -> tuple[str, str]:
+    """The digests of :data:`_VECTOR_MATH`, and MKL's line naming the code it dispatched."""
+    env = {**portable_environ(), "MKL_ENABLE_INSTRUCTIONS": mkl_instructions, "MKL_VERBOSE": "1"}
+    if not cbwr:  # MKL's BLAS then dispatches by the CPU (and the cap), and names what it took
+        env.pop("MKL_CBWR")
+    done = subprocess.run(
+        [*python_command(cpu), "-c", _VECTOR_MATH],
+        env=env, capture_output=True, text=True, timeout=1800, check=True,
+    )  # fmt: skip
+    lines = done.stdout.splitlines()
+    dispatched = next((line for line in lines if " for Intel(R) 64 architecture " in line), "")
+    return next(line for line in lines if not line.startswith("MKL_VERBOSE")), dispatched
+
+
+def test_mkl_vector_math_is_the_same_in_each_code_path_and_the_cap_holds_on_intel():
+    """``MKL_ENABLE_INSTRUCTIONS=AVX2`` (portable mode's cap) keeps MKL on code whose vector math
+    gives the same bits as MKL's generic code here and its SSE4.2 code on an emulated Intel CPU.
+    The control shows MKL honours the cap on an Intel CPU: capped at SSE4.2, it says it took that
+    code instead of the AVX2 code it takes uncapped."""
+    _, uncapped_code = _vector_math("Haswell", "", cbwr=False)
+    _, older_code = _vector_math("Haswell", "SSE4_2", cbwr=False)
+    assert "(Intel(R) AVX2)" in uncapped_code and "(Intel(R) SSE4.2)" in older_code, (
+        uncapped_code,
+        older_code,
+    )
+    here, _ = _vector_math(None, "AVX2")
+    capped, _ = _vector_math("Haswell", "AVX2")
+    older, _ = _vector_math("Haswell", "SSE4_2")
+    assert len(here.split()) == 5
+    assert capped == here, "MKL's AVX2 vector math on an emulated Intel CPU differs from here"
+    assert older == here, "MKL's SSE4.2 vector math on an emulated Intel CPU differs from here"
