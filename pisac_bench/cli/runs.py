@@ -10,14 +10,15 @@ __all__ = ["add_parsers"]
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from pisac_bench.harness.run.options import run_config_from_args
+    from pisac_bench.harness.run.options import options_in_errors, run_config_from_args
     from pisac_bench.harness.run.sweep import default_run_dir
     from pisac_bench.harness.run.train import TrainingFailed, train
 
     config = run_config_from_args(args, args.agent, args.task, args.seed)
     run_dir = args.run_dir or default_run_dir(args.root, args.agent, args.task, args.seed)
     try:
-        summary = train(config, run_dir, progress="bar" if args.progress == "on" else args.progress)
+        with options_in_errors():
+            summary = train(config, run_dir, progress="bar" if args.progress == "on" else args.progress)
     except TrainingFailed as error:
         print(f"pisac-bench: run {run_dir} failed: {error}", file=sys.stderr)
         return 1
@@ -36,13 +37,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from pisac_bench.harness.records.store import join_root
     from pisac_bench.harness.report.files import write_report
-    from pisac_bench.harness.run.options import run_config_from_args
+    from pisac_bench.harness.run.options import options_in_errors, run_config_from_args
     from pisac_bench.harness.run.sweep import plan_sweep, run_sweep
 
     if args.workers < 1:  # refused before the sweep's first line
         raise ValueError(f"--workers must be 1 or more (runs in parallel), got {args.workers}")
     template = run_config_from_args(args, args.agents[0], args.tasks[0], args.seeds[0])
-    plan = plan_sweep(args.agents, args.tasks, args.seeds, template, args.root)
+    with options_in_errors():
+        plan = plan_sweep(args.agents, args.tasks, args.seeds, template, args.root)
     print(f"sweep of {len(plan)} runs under {args.root} ({args.backend} backend)")
 
     def show(result):
@@ -51,15 +53,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             flush=True,
         )
 
-    results = run_sweep(
-        plan,
-        backend=args.backend,
-        workers=args.workers,
-        address=args.address,
-        on_result=show,
-        progress=args.progress,
-        max_retries=args.max_retries,
-    )
+    with options_in_errors():  # the check of every run before the first starts
+        results = run_sweep(
+            plan,
+            backend=args.backend,
+            workers=args.workers,
+            address=args.address,
+            on_result=show,
+            progress=args.progress,
+            max_retries=args.max_retries,
+        )
     results = [r for r in results if r.outcome != "superseded"]  # their retries' results count
     failed = [r for r in results if r.outcome == "failed"]
     skipped = sum(r.outcome == "skipped" for r in results)

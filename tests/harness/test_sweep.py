@@ -110,6 +110,11 @@ def test_the_cli_refuses_a_bad_grid_with_nothing_written(tmp_path, capsys):
         out == ""
         and err == "pisac-bench: error: --workers must be 1 or more (runs in parallel), got 0\n"
     )
+    # A count the run's check refuses is named by the option the user typed, not the field.
+    assert main([*argv[:3], *argv[4:], "--eval-episodes", "0", "--root", str(root)]) == 2
+    err = capsys.readouterr().err
+    assert "state-sac cartpole-swingup seed 0: --eval-episodes must be an int >= 1, got 0" in err
+    assert not root.exists()
     assert not root.exists()
 
 

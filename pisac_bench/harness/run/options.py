@@ -11,19 +11,28 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import dataclasses
 import inspect
 import json
+import re
 import textwrap
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from pisac_bench.harness.run.config import RunConfig, parse_env_steps
 from pisac_bench.numerics import MODES
 
-__all__ = ["add_run_options", "field_docs", "key_values", "run_config_from_args"]
+__all__ = [
+    "add_run_options",
+    "as_options",
+    "field_docs",
+    "key_values",
+    "options_in_errors",
+    "run_config_from_args",
+]
 
 #: Fields that the train and sweep commands take in their own way (positional or plural).
 _IDENTITY = ("agent", "task", "seed")
@@ -87,6 +96,38 @@ def _env_steps(text: str) -> int:
 
 def _option(name: str) -> str:
     return _OPTION_NAMES.get(name, "--" + name.replace("_", "-"))
+
+
+def as_options(message: str) -> str:
+    """``message``, a refusal of a ``RunConfig`` value, with each field it names as its option.
+
+    Only a field that the message refuses (``NAME must be``) or asks for (``give NAME``) is renamed,
+    so that the command line's errors name what to type.
+
+    Example:
+        >>> as_options("max_wall_s must be > 0 seconds, got 0.0")
+        '--max-wall-s must be > 0 seconds, got 0.0'
+        >>> as_options("finger-turn is not a benchmark task: give eval_every_env_steps explicitly")
+        'finger-turn is not a benchmark task: give --eval-every-env-steps explicitly'
+        >>> as_options("budget_env_steps must be an int >= 1, got 0")
+        '--env-steps must be an int >= 1, got 0'
+        >>> as_options("no protocol action repeat; pass action_repeat=N explicitly")
+        'no protocol action repeat; pass --action-repeat N explicitly'
+    """
+    names = "|".join(f.name for f in dataclasses.fields(RunConfig) if f.name not in _IDENTITY)
+    message = re.sub(rf"\b({names}) must be\b", lambda m: f"{_option(m[1])} must be", message)
+    message = re.sub(rf"\bgive ({names})\b", lambda m: f"give {_option(m[1])}", message)
+    return message.replace("pass action_repeat=N", "pass --action-repeat N")  # an env override
+
+
+@contextlib.contextmanager
+def options_in_errors() -> Iterator[None]:
+    """Re-raise a ``ValueError`` of the block (same type) with its message :func:`as_options`."""
+    try:
+        yield
+    except ValueError as error:
+        error.args = (as_options(str(error)), *error.args[1:])
+        raise
 
 
 def add_run_options(parser: argparse.ArgumentParser) -> None:
