@@ -22,6 +22,9 @@ from pisac_bench.wrappers.settings import EnvSettings, ObsKind
 
 __all__ = ["EnvSettings", "make_env", "resolve_env_settings"]
 
+#: The render modes :func:`make_env` takes (``None``: the same as ``"rgb_array"``).
+_RENDER_MODES = (None, "rgb_array")
+
 
 def _split_task(task: str) -> tuple[str, str]:
     if not isinstance(task, str):
@@ -119,6 +122,7 @@ def make_env(
     image_size: int | tuple[int, int] | None = None,
     camera_id: int | None = None,
     protocol: str = DEFAULT_PROTOCOL,
+    render_mode: str | None = None,
 ) -> ProtocolEnv:
     """Build a protocol environment for ``task`` (``"cheetah-run"``).
 
@@ -126,7 +130,10 @@ def make_env(
     float32 observation in the suite's key order. Overrides change a setting and mark the env
     off-protocol (``env.settings.off_protocol``). ``protocol`` picks a protocol variant of
     :data:`pisac_bench.tasks.PROTOCOLS` (``"representation"``: action repeat 2 on every task).
-    ``seed`` seeds the first reset that has no seed of its own.
+    ``seed`` seeds the first reset that has no seed of its own. Every env renders offscreen, so its
+    ``render_mode`` is ``"rgb_array"`` (``None`` means the same): ``env.render()`` is the current
+    ``(H, W, 3)`` uint8 frame from the protocol camera at the observation's size, as Gymnasium's
+    ``gymnasium.make(id, render_mode=...)`` and its video and render wrappers expect.
 
     Example:
         >>> env = make_env("cheetah-run", seed=0)
@@ -137,6 +144,12 @@ def make_env(
         >>> make_env("cheetah-run", action_repeat=2).settings.off_protocol_reasons
         ('action_repeat 2 != protocol 4',)
     """
+    if render_mode not in _RENDER_MODES:
+        raise ValueError(
+            f"render_mode must be one of {_RENDER_MODES}, got {render_mode!r}: these envs render "
+            "offscreen (rgb_array frames); gymnasium.make(id, render_mode='rgb_array_list') collects "
+            "them and gymnasium.make(id, render_mode='human') shows them in a window (pygame)"
+        )
     settings = resolve_env_settings(
         task,
         obs=obs,
@@ -169,3 +182,8 @@ def make_env(
         # Last frame_stack frames on the channel axis, oldest first: (3 * frame_stack, H, W).
         env = FrameStack(env, settings.frame_stack)
     return ProtocolEnv(env, base, settings)
+
+
+#: What ``gymnasium.make`` reads off an entry point: the one render mode, so that it can wrap the
+#: env for ``render_mode="human"`` (HumanRendering) and ``"rgb_array_list"`` (RenderCollection).
+make_env.metadata = {"render_modes": ["rgb_array"]}  # type: ignore[attr-defined]

@@ -17,6 +17,39 @@ def test_check_env_passes(obs_kind):
     check_env(env, skip_render_check=True)
 
 
+@pytest.mark.filterwarnings("ignore:.*Box observation space m")  # states: dm_control's own bounds
+def test_check_env_renders_through_gymnasium_make():
+    """Gymnasium's render check remakes the env from its spec with each render mode it declares."""
+    env = gym.make(env_id("cartpole-swingup", "states"), render_mode="rgb_array")
+    check_env(env.unwrapped)  # skip_render_check=False: spec.make(render_mode="rgb_array")
+    env.close()
+
+
+def test_rendering_follows_gymnasium_render_modes():
+    """``render()`` is the frame a raw dm_control physics renders from the protocol camera."""
+    from dm_control import suite
+
+    env = gym.make(env_id("reacher-easy", "pixels"), render_mode="rgb_array")
+    obs, _ = env.reset(seed=3)
+    assert env.render_mode == "rgb_array"
+    frame = env.render()
+    raw = suite.load("reacher", "easy", task_kwargs={"random": 3})
+    raw.reset()
+    np.testing.assert_array_equal(frame, raw.physics.render(84, 84, camera_id=0))
+    np.testing.assert_array_equal(frame, obs[-3:].transpose(1, 2, 0))  # the newest stacked frame
+    env.close()
+    collected = gym.make(env_id("cartpole-swingup", "states"), render_mode="rgb_array_list")
+    collected.reset(seed=0)
+    collected.step(collected.action_space.sample())
+    frames = collected.render()  # gymnasium's RenderCollection: one frame per reset and step
+    assert len(frames) == 2 and frames[0].shape == (84, 84, 3) and frames[0].dtype == np.uint8
+    collected.close()
+    with pytest.raises(
+        ValueError, match="render_mode must be one of \\(None, 'rgb_array'\\), got 'ansi'"
+    ):
+        make_env("cartpole-swingup", render_mode="ansi")
+
+
 def test_every_task_is_registered():
     for task in TASKS:
         for obs_kind in ("pixels", "states"):
