@@ -47,8 +47,8 @@ of one's own that calls ``torch.sqrt`` (or ``Tensor.sqrt``) is not portable;
 The rest of MKL's vector math that torch reaches (``exp``, ``log``, ``tanh``, ``erf``, ``sin``
 of float tensors: the policies' squashing and log-probabilities) is not correctly rounded either
 (1.0 %, 8.2 %, 0.01 %, 1.4 % and 5.3 % of 1,000,000 uniform floats differ from the rounded
-float64 result), but it gives the same bits in MKL's generic code (what it runs on AMD CPUs) and
-in its SSE4.2 and AVX2 code (emulated Intel Haswell). Its AVX-512 code, which it would pick on an
+float64 result), but it gives the same bits on an AMD EPYC Zen 4 (whatever the cap) and in MKL's
+SSE4.2 and AVX2 code on an emulated Intel Haswell. Its AVX-512 code, which it would pick on an
 Intel Xeon, cannot be emulated here, so ``MKL_ENABLE_INSTRUCTIONS=AVX2`` keeps MKL off it.
 
 The environment settings must be in force before torch (and MKL, numpy, Mesa) load: the

@@ -180,7 +180,7 @@ def _vector_math(cpu: str | None, mkl_instructions: str, *, cbwr: bool = True) -
 
 def test_mkl_vector_math_is_the_same_in_each_code_path_and_the_cap_holds_on_intel():
     """``MKL_ENABLE_INSTRUCTIONS=AVX2`` (portable mode's cap) keeps MKL on code whose vector math
-    gives the same bits as MKL's generic code here and its SSE4.2 code on an emulated Intel CPU.
+    gives the same bits as MKL's code here and its SSE4.2 code on an emulated Intel CPU.
     The control shows MKL honours the cap on an Intel CPU: capped at SSE4.2, it says it took that
     code instead of the AVX2 code it takes uncapped."""
     _, uncapped_code = _vector_math("Haswell", "", cbwr=False)
