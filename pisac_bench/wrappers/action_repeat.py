@@ -21,7 +21,9 @@ class ActionRepeat(gym.Wrapper):
 
     The semantics are those of Gymnasium's ``RepeatAction`` (Gymnasium 1.3); this wrapper adds the
     env step count and validates the action before the first inner step, so an invalid action
-    steps nothing.
+    steps nothing. ``metadata["render_fps"]`` is the inner env's divided by the repeat: one frame
+    per agent step, so that a video recorded from ``render()`` after each step (Gymnasium's
+    ``RecordVideo``) plays in real time.
 
     Example:
         >>> from pisac_bench.wrappers import DMControlEnv
@@ -30,11 +32,16 @@ class ActionRepeat(gym.Wrapper):
         >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         >>> info["env_steps"]
         4
+        >>> env.unwrapped.metadata["render_fps"], env.metadata["render_fps"]  # control steps of 0.01 s
+        (100, 25.0)
     """
 
     def __init__(self, env: gym.Env, action_repeat: int) -> None:
         super().__init__(env)
         self.action_repeat = positive_int(action_repeat, "action_repeat")
+        fps = env.metadata.get("render_fps")
+        if fps is not None:
+            self.metadata = {**env.metadata, "render_fps": fps / self.action_repeat}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the inner env; ``info["env_steps"]`` is 0."""

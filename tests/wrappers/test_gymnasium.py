@@ -37,6 +37,8 @@ def test_rendering_follows_gymnasium_render_modes():
     raw.reset()
     np.testing.assert_array_equal(frame, raw.physics.render(84, 84, camera_id=0))
     np.testing.assert_array_equal(frame, obs[-3:].transpose(1, 2, 0))  # the newest stacked frame
+    # One frame per agent step: a video of them plays in real time at this rate.
+    assert env.metadata["render_fps"] == 1 / (raw.control_timestep() * 4)  # action repeat 4
     env.close()
     collected = gym.make(env_id("cartpole-swingup", "states"), render_mode="rgb_array_list")
     collected.reset(seed=0)
