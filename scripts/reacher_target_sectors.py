@@ -20,12 +20,12 @@ Exit status 2, with a message, for a run that is not of reacher-easy or holds no
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from pisac_bench.harness.records.run_record import RunRecord
 from pisac_bench.seeding import eval_episode_seed
 from pisac_bench.tasks import DEFAULT_PROTOCOL
 from pisac_bench.wrappers import make_env
@@ -39,10 +39,11 @@ def episode_starts(run_dir: Path, from_env_steps: int, to_env_steps: int) -> np.
     Raises:
         ValueError: the run is not of reacher-easy, or has no evaluations in the range.
     """
-    config = json.loads((run_dir / "config.json").read_text())["config"]
+    record = RunRecord(run_dir)  # its readers check every evals.json entry
+    config = record.config()["config"]
     if config["task"] != TASK:
         raise ValueError(f"{run_dir} is a run of {config['task']}, not {TASK}")
-    evals = json.loads((run_dir / "evals.json").read_text())
+    evals = record.evals()
     env = make_env(TASK, obs="states", protocol=config.get("protocol") or DEFAULT_PROTOCOL)
     physics = env.unwrapped.physics  # type: ignore[attr-defined]
     rows = []

@@ -29,7 +29,10 @@ def _run_dir(tmp_path: Path, task: str, seed: int, returns: list[list[float]]) -
     run.mkdir()
     config = {"config": {"task": task, "seed": seed, "protocol": "pisac"}}
     (run / "config.json").write_text(json.dumps(config))
-    evals = [{"env_steps": 1000 * i, "returns": r} for i, r in enumerate(returns)]
+    evals = [
+        {"env_steps": 1000 * i, "returns": r, "mean_return": sum(r) / len(r)}
+        for i, r in enumerate(returns)
+    ]
     (run / "evals.json").write_text(json.dumps(evals))
     return run
 
