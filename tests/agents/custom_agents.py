@@ -1,5 +1,7 @@
 """Agents written outside the package, as a user would: one that works and broken ones."""
 
+import hashlib
+
 import numpy as np
 import torch
 
@@ -104,6 +106,7 @@ class CountingPretrainAgent(RandomStateAgent):
             observation_space, action_space, seed=seed, device=device, batch_size=batch_size
         )
         self.pretrained = 0
+        self.pretrain_digest = ""
         self.acts = 0
 
     def act(self, obs, *, explore):
@@ -116,7 +119,18 @@ class CountingPretrainAgent(RandomStateAgent):
     def pretrain_update(self, batch):
         assert self.updates == 0, "pre-training comes before the updates"
         self.pretrained += 1
+        # A digest of every pre-training batch, in order: the agent's state depends on them as a
+        # real agent's weights do, so a stop and resume inside the pre-training must draw the same.
+        seen = np.ascontiguousarray(np.asarray(batch.obs)).tobytes()
+        self.pretrain_digest = hashlib.sha256(self.pretrain_digest.encode() + seen).hexdigest()
         return {"ceb/steps": float(self.pretrained)}
+
+    def state_dict(self):
+        return {**super().state_dict(), "pretrained": self.pretrained, "digest": self.pretrain_digest}
+
+    def load_state_dict(self, state):
+        super().load_state_dict(state)
+        self.pretrained, self.pretrain_digest = state["pretrained"], state["digest"]
 
 
 class NaNAfterAgent(RandomStateAgent):

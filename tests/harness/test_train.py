@@ -318,6 +318,82 @@ def test_wall_time_limit_stops_checkpointed_and_the_rerun_continues(tmp_path):
         train(_config(max_wall_s=0), tmp_path / "bad")
 
 
+def _collection_of_one_episode(**kw):
+    """The collection ends with the first episode (250 agent steps, 1000 env steps, an evaluation
+    point), as on every row of the protocol's table; then 250 pre-training steps."""
+    return _config(initial_collect_agent_steps=250, pretrain_updates=250, **kw)
+
+
+def test_a_stop_inside_the_pretraining_is_checkpointed_and_the_reruns_finish_it_exactly(tmp_path):
+    expected = train(_collection_of_one_episode(), tmp_path / "whole")
+    whole = RunRecord(tmp_path / "whole")
+    run_dir = tmp_path / "cut"
+    stops = []
+    for _ in range(4):  # 1e-3 s: each rerun makes one chunk of PRETRAIN_CHUNK_UPDATES, then stops
+        stopped = train(_collection_of_one_episode(max_wall_s=1e-3), run_dir)
+        assert stopped["status"] == "running" and stopped["env_steps"] == 1000
+        state, _ = load_checkpoint(run_dir / "checkpoint")
+        stops.append((state["loop"]["pretrain_updates"], stopped["reason"]))
+    assert [done for done, _ in stops] == [0, 100, 200, 250]
+    assert (
+        "wall-time limit of 0.001 s during the pre-training (0 of 250 steps done) at 1000" in stops[0][1]
+    )
+    assert "(the next chunk of pre-training steps would end past the limit; checkpointed)" in stops[0][1]
+    assert "(200 of 250 steps done)" in stops[2][1]
+    assert "at 1000 env steps" in stops[3][1] and "the next episode would end" in stops[3][1]
+    # The evaluation at the collection's end follows its pre-training, as in the run that never stopped.
+    assert [e["env_steps"] for e in RunRecord(run_dir).evals()] == [0, 1000]
+    assert RunRecord(run_dir).evals() == whole.evals()[:2]
+    finished = train(_collection_of_one_episode(), run_dir)
+    assert finished["agent_state_sha256"] == expected["agent_state_sha256"]
+    assert RunRecord(run_dir).evals() == whole.evals()
+    assert RunRecord(run_dir).metrics() == whole.metrics()
+
+
+def test_a_rerun_after_a_kill_past_the_pretrainings_evaluation_does_not_evaluate_twice(tmp_path):
+    """Killed after the pre-training's evaluation was written, before the next checkpoint: the
+    checkpoint from inside the pre-training is the last, and its rerun makes that evaluation again."""
+    import shutil
+
+    expected = train(_collection_of_one_episode(), tmp_path / "whole")
+    run_dir = tmp_path / "run"
+    train(_collection_of_one_episode(max_wall_s=1e-3), run_dir)  # stops before the first chunk
+    inside = tmp_path / "checkpoint-inside-pretraining"
+    shutil.copytree(run_dir / "checkpoint", inside)
+    for _ in range(3):
+        train(_collection_of_one_episode(max_wall_s=1e-3), run_dir)
+    assert [e["env_steps"] for e in RunRecord(run_dir).evals()] == [0, 1000]
+    shutil.rmtree(run_dir / "checkpoint")
+    shutil.copytree(inside, run_dir / "checkpoint")  # what the kill leaves: the older checkpoint
+    finished = train(_collection_of_one_episode(), run_dir)
+    assert finished["agent_state_sha256"] == expected["agent_state_sha256"]
+    assert RunRecord(run_dir).evals() == RunRecord(tmp_path / "whole").evals()
+
+
+def test_ctrl_c_inside_the_pretraining_stops_at_the_next_chunk(tmp_path, monkeypatch):
+    from pisac_bench.harness.run import train as train_module
+    from pisac_bench.harness.run.interrupt import RunInterrupted
+
+    original = train_module._Session.updates
+
+    def updates_then_ctrl_c(self, count, pretrain):
+        original(self, count, pretrain)
+        if pretrain:
+            self.stop.requested = True  # what the first SIGINT's handler sets
+
+    monkeypatch.setattr(train_module._Session, "updates", updates_then_ctrl_c)
+    with pytest.raises(RunInterrupted, match=r"after Ctrl-C during the pre-training \(100 of 250 steps"):
+        train(_collection_of_one_episode(), tmp_path / "run")
+    assert RunRecord(tmp_path / "run").status() == "running"
+    assert load_checkpoint(tmp_path / "run" / "checkpoint")[0]["loop"]["pretrain_updates"] == 100
+    monkeypatch.undo()
+    expected = train(_collection_of_one_episode(), tmp_path / "whole")
+    assert (
+        train(_collection_of_one_episode(), tmp_path / "run")["agent_state_sha256"]
+        == (expected["agent_state_sha256"])
+    )
+
+
 def test_a_checkpoint_without_a_metrics_window_still_resumes(tmp_path):
     """A checkpoint written before checkpoints carried the metrics window (such a run wrote the
     window as a line when it checkpointed) resumes exactly, its windows counted from the stop."""

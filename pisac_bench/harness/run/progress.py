@@ -190,12 +190,17 @@ class RunClock:
         self._episode_started, self._excluded_s = now, 0.0
         return wall_limit_reached(now - self.started, self._recent_episode_wall_s, self.limit_s)
 
-    def stop_reason(self, env_steps: int) -> str:
-        """The summary's reason of a run that stopped for its wall-time limit."""
+    def stop_reason(self, env_steps: int, where: str = "at an episode end") -> str:
+        """The summary's reason of a run that stopped for its wall-time limit.
+
+        ``where``: ``at an episode end``, or where in the pre-training (a stop between its chunks).
+        """
+        ahead = "episode" if where == "at an episode end" else "chunk of pre-training steps"
+        place = "" if where == "at an episode end" else f" {where}"
         return (
-            f"stopped for the wall-time limit of {self.limit_s:g} s at {env_steps} env steps, after "
-            f"{self.elapsed_s():.0f} s (the next episode would end past the limit; checkpointed); "
-            "run the same command again to continue"
+            f"stopped for the wall-time limit of {self.limit_s:g} s{place} at {env_steps} env steps, "
+            f"after {self.elapsed_s():.0f} s (the next {ahead} would end past the limit; "
+            "checkpointed); run the same command again to continue"
         )
 
     def summary_fields(self) -> dict[str, Any]:

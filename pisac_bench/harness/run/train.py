@@ -11,7 +11,9 @@ Per run (units in the names):
 5. at the first episode end after every ``checkpoint_every_env_steps`` (and at the end): a
    checkpoint, from which a killed run continues exactly (CPU, fixed seed);
 6. at the episode end after a first Ctrl-C, or the last one before ``max_wall_s``: a checkpoint,
-   and a stop (:mod:`pisac_bench.harness.run.interrupt`).
+   and a stop (:mod:`pisac_bench.harness.run.interrupt`); the same between chunks of the
+   pre-training where the collection ends with an episode (the protocol's rows all do), which then
+   runs at that episode end (:meth:`_Session.pretrain_at_episode_end`).
 
 Beside it in the run wing: ``plan`` (the config resolved first), ``setup`` (built from the plan),
 ``resume`` (the rule), ``checkpoint``, ``progress``; the records wing writes the run record.
@@ -56,6 +58,7 @@ from pisac_bench.harness.run.progress import (
     progress_line,
     progress_mode,
     thread_change_warning,
+    wall_limit_reached,
 )
 from pisac_bench.harness.run.remote_run import RunSuperseded, train_remote
 from pisac_bench.harness.run.resume import ResumePlan, check_same_device_type, plan_resume
@@ -65,7 +68,13 @@ from pisac_bench.numerics import check_run_numerics, run_kernels
 from pisac_bench.tasks import WRAPPER_SETTINGS
 from pisac_bench.validation import positive_int
 
-__all__ = ["PROGRESS_MODES", "TrainingFailed", "progress_line", "train"]
+__all__ = ["PRETRAIN_CHUNK_UPDATES", "PROGRESS_MODES", "TrainingFailed", "progress_line", "train"]
+
+PRETRAIN_CHUNK_UPDATES = 100
+"""Pre-training steps between two chances to stop (a first Ctrl-C, the wall-time limit), where the
+collection ends with an episode (every row of the protocol's table): about a minute of CEB steps
+on a CPU (0.28-0.6 s a step in bf16; docs/running.md), against the 1-2 hours of cheetah-run's or
+walker-walk's 10000."""
 
 
 class TrainingFailed(RuntimeError):
@@ -83,6 +92,7 @@ class _Session:
         )
         self.saved_at_env_steps = -1
         self.stop = StopRequest()
+        self.stepped = False  # whether this invocation has made an agent step (for the limit)
 
     def summary(self, status: str, reason: str | None = None) -> RunSummary:
         return run_summary(self.run, status, self.clock.summary_fields(), reason)
@@ -157,15 +167,74 @@ class _Session:
         loop.agent_steps += 1
         loop.env_steps += int(info["env_steps"])
         self.reporter.advance(int(info["env_steps"]))
+        self.stepped = True
         if loop.agent_steps == collect:
-            self.updates(run.resolved.pretrain_updates - loop.pretrain_updates, pretrain=True)
+            if not (terminated or truncated):  # mid-episode: at once, with no stop inside
+                self.updates(self.pretraining_left(), pretrain=True)
+            # else the episode ends here, and the loop pre-trains at its end (pretrain_at_episode_end)
             self.clock.exclude_from_episode(time.perf_counter() - started)
         elif loop.agent_steps > collect:
             self.updates(run.resolved.updates_after_agent_step(loop.agent_steps), pretrain=False)
             self.clock.add_train_agent_step(time.perf_counter() - started)
+        if run.schedule.is_eval_point(loop.env_steps) and not self.pretraining_left():
+            self.evaluate()  # (an evaluation due at the collection's end follows its pre-training)
+        return obs, terminated or truncated
+
+    def pretraining_left(self) -> int:
+        """Pre-training steps still to run at the collection's end (0 before and after it)."""
+        run, loop = self.run, self.run.state.loop
+        if loop.agent_steps != run.resolved.initial_collect_agent_steps:
+            return 0
+        return run.resolved.pretrain_updates - loop.pretrain_updates
+
+    def pretrain_at_episode_end(self) -> str | None:
+        """The pre-training, where the collection ended with an episode: in chunks, with a stop between.
+
+        Before each chunk of :data:`PRETRAIN_CHUNK_UPDATES` steps the run stops, checkpointed, after
+        a first Ctrl-C, or for the wall-time limit where the next chunk (timed as the last one)
+        would end past it and this invocation has already made progress (an agent step or a chunk).
+        The checkpoint is at the episode end, so the rerun continues the pre-training with the
+        same batches, in order: its steps, the evaluation due at this env step and the rest of
+        the run are those of a run that never stopped. Returns the stop's reason, or None when
+        the pre-training is done (and the evaluation due here with it).
+        """
+        run, loop = self.run, self.run.state.loop
+        started, chunk_s = time.perf_counter(), 0.0
+        try:
+            while (left := self.pretraining_left()) > 0:
+                if self.stop.requested or (
+                    self.stepped
+                    and wall_limit_reached(self.clock.elapsed_s(), [chunk_s], self.clock.limit_s)
+                ):
+                    return self.stop_checkpointed(
+                        f"during the pre-training ({loop.pretrain_updates} of "
+                        f"{run.resolved.pretrain_updates} steps done)"
+                    )
+                chunk_started = time.perf_counter()
+                self.updates(min(left, PRETRAIN_CHUNK_UPDATES), pretrain=True)
+                chunk_s, self.stepped = time.perf_counter() - chunk_started, True
+        finally:
+            self.clock.exclude_from_episode(time.perf_counter() - started)
         if run.schedule.is_eval_point(loop.env_steps):
             self.evaluate()
-        return obs, terminated or truncated
+        return None
+
+    def stop_checkpointed(self, where: str) -> str:
+        """Checkpoint (unless this env step's is saved) and stop: the reason, or RunInterrupted.
+
+        ``where``: ``at an episode end``, or where in the pre-training.
+        """
+        run, loop = self.run, self.run.state.loop
+        if loop.env_steps != self.saved_at_env_steps or self.pretraining_left():
+            self.checkpoint()
+        if self.stop.requested:
+            reason = (
+                f"stopped after Ctrl-C {where}, {loop.env_steps} env steps, with a checkpoint; run "
+                "the same command again to continue"
+            )
+            self.record.write_summary(self.summary("running", reason))
+            raise RunInterrupted(f"{run.name}: {reason}")
+        return self.clock.stop_reason(loop.env_steps, where)
 
     def loop(self) -> str | None:
         """Train to the budget or the wall-time limit; returns the reason of a stop, or None."""
@@ -173,6 +242,10 @@ class _Session:
         budget = run.config.budget_env_steps
         if loop.evals_done == 0:
             self.evaluate()
+        if self.pretraining_left():  # resumed from a stop inside the pre-training
+            stopped = self.episode_end(done=True)
+            if stopped is not None:
+                return stopped
         while loop.env_steps < budget:
             obs, _ = run.env.reset()
             run.buffer.add_reset(obs)
@@ -180,24 +253,27 @@ class _Session:
             while not done and loop.env_steps < budget:
                 obs, done = self.agent_step(obs)
             loop.episodes += int(done)
-            at_end = loop.env_steps >= budget
-            if done and (at_end or loop.env_steps >= loop.next_checkpoint_env_steps):
-                while loop.next_checkpoint_env_steps <= loop.env_steps:
-                    loop.next_checkpoint_env_steps += run.config.checkpoint_every_env_steps
-                self.checkpoint()
-            limit_reached = self.clock.episode_ended()
-            if done and not at_end and (limit_reached or self.stop.requested):
-                if loop.env_steps != self.saved_at_env_steps:
-                    self.checkpoint()
-                if self.stop.requested:
-                    reason = (
-                        f"stopped after Ctrl-C at an episode end, {loop.env_steps} env steps, with a "
-                        "checkpoint; run the same command again to continue"
-                    )
-                    self.record.write_summary(self.summary("running", reason))
-                    raise RunInterrupted(f"{run.name}: {reason}")
-                return self.clock.stop_reason(loop.env_steps)
+            stopped = self.episode_end(done)
+            if stopped is not None:
+                return stopped
         self.metrics.flush(loop.counters())
+        return None
+
+    def episode_end(self, done: bool) -> str | None:
+        """After an episode (``done``) or the budget: pre-training, checkpoint, stop; a stop's reason."""
+        run, loop = self.run, self.run.state.loop
+        if done and self.pretraining_left():
+            stopped = self.pretrain_at_episode_end()
+            if stopped is not None:
+                return stopped
+        at_end = loop.env_steps >= run.config.budget_env_steps
+        if done and (at_end or loop.env_steps >= loop.next_checkpoint_env_steps):
+            while loop.next_checkpoint_env_steps <= loop.env_steps:
+                loop.next_checkpoint_env_steps += run.config.checkpoint_every_env_steps
+            self.checkpoint()
+        limit_reached = self.clock.episode_ended()
+        if done and not at_end and (limit_reached or self.stop.requested):
+            return self.stop_checkpointed("at an episode end")
         return None
 
     def close(self) -> None:
@@ -230,7 +306,10 @@ def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Sessio
         run.state.loop, window = restore_run(
             record.checkpoint_dir, run.built.agent, run.buffer, run.env, run.action_rng
         )
-        run.state.evals = [e for e in record.evals() if e["env_steps"] <= run.state.loop.env_steps]
+        # The evaluations the checkpoint had made: not one that a later, killed invocation made
+        # at its own env step (after a stop inside the pre-training, whose evaluation comes later).
+        done_by_then = [e for e in record.evals() if e["env_steps"] <= run.state.loop.env_steps]
+        run.state.evals = done_by_then[: run.state.loop.evals_done]
         run.state.context.follow(run.state.loop)
         lines = record.metrics_through(
             run.state.loop.updates, run.state.loop.pretrain_updates, len(window)
@@ -260,8 +339,12 @@ def _open(run: Run, record: RunRecord, resume: ResumePlan, mode: str) -> _Sessio
 
 def _phase_at(run: Run) -> str:
     """The phase a run (fresh or resumed) is in before its next agent step."""
-    collect = run.resolved.initial_collect_agent_steps
-    return "collection" if run.state.loop.agent_steps < collect else "training"
+    collect, loop = run.resolved.initial_collect_agent_steps, run.state.loop
+    if loop.agent_steps < collect:
+        return "collection"
+    if loop.agent_steps == collect and loop.pretrain_updates < run.resolved.pretrain_updates:
+        return "pretraining"  # stopped inside it
+    return "training"
 
 
 def _train_to_end(session: _Session) -> str | None:
