@@ -394,6 +394,16 @@ def test_ctrl_c_inside_the_pretraining_stops_at_the_next_chunk(tmp_path, monkeyp
     )
 
 
+def test_a_long_pretraining_prints_a_progress_line_every_1000_steps(tmp_path, capsys):
+    config = _config(initial_collect_agent_steps=250, pretrain_updates=2500, budget_env_steps=2000)
+    train(config, tmp_path / "run", progress="lines")
+    lines = [line for line in capsys.readouterr().err.splitlines() if "pre-training" in line]
+    shown = [line.split("pre-training ")[1].split(" steps")[0] for line in lines]
+    assert shown == ["1,000/2,500", "2,000/2,500", "2,500/2,500"]
+    assert lines[0].startswith(f"{M}:CountingPretrainAgent cartpole-swingup seed 0: pre-training")
+    assert " s a step, about " in lines[0] and lines[-1].endswith("about 0 min left")
+
+
 def test_a_checkpoint_without_a_metrics_window_still_resumes(tmp_path):
     """A checkpoint written before checkpoints carried the metrics window (such a run wrote the
     window as a line when it checkpointed) resumes exactly, its windows counted from the stop."""

@@ -212,6 +212,20 @@ class RunClock:
         }
 
 
+def pretraining_line(name: str, done_updates: int, total_updates: int, s_per_update: float) -> str:
+    """A progress line during a long pre-training, which makes no env steps and no evaluation.
+
+    >>> pretraining_line("pisac cheetah-run seed 0", 3000, 10000, 0.62)
+    'pisac cheetah-run seed 0: pre-training 3,000/10,000 steps (30%), 0.62 s a step, about 72 min left'
+    """
+    share = 100.0 * done_updates / total_updates if total_updates else 100.0
+    left_min = (total_updates - done_updates) * s_per_update / 60.0
+    return (
+        f"{name}: pre-training {done_updates:,}/{total_updates:,} steps ({share:.0f}%), "
+        f"{s_per_update:.2f} s a step, about {left_min:.0f} min left"
+    )
+
+
 class ProgressReporter:
     """A tqdm bar (mode ``bar``), a line per evaluation on stderr (``lines``), or nothing (``off``)."""
 
@@ -260,6 +274,13 @@ class ProgressReporter:
                 "eval return": f"{mean_return:.1f}",
             }
         )
+
+    def pretrained(self, done_updates: int, total_updates: int, s_per_update: float) -> None:
+        """A chunk of the pre-training is done: a line every 1000 steps (and at its end)."""
+        self._bar.set_postfix({"pre-training": f"{done_updates}/{total_updates}"})
+        if self.mode == "lines" and (done_updates % 1000 == 0 or done_updates == total_updates):
+            line = pretraining_line(self.name, done_updates, total_updates, s_per_update)
+            print(line, file=sys.stderr, flush=True)
 
     def close(self) -> None:
         """Close the bar."""

@@ -210,9 +210,12 @@ class _Session:
                         f"during the pre-training ({loop.pretrain_updates} of "
                         f"{run.resolved.pretrain_updates} steps done)"
                     )
-                chunk_started = time.perf_counter()
-                self.updates(min(left, PRETRAIN_CHUNK_UPDATES), pretrain=True)
+                chunk_started, chunk = time.perf_counter(), min(left, PRETRAIN_CHUNK_UPDATES)
+                self.updates(chunk, pretrain=True)
                 chunk_s, self.stepped = time.perf_counter() - chunk_started, True
+                self.reporter.pretrained(
+                    loop.pretrain_updates, run.resolved.pretrain_updates, chunk_s / chunk
+                )
         finally:
             self.clock.exclude_from_episode(time.perf_counter() - started)
         if run.schedule.is_eval_point(loop.env_steps):
