@@ -2,7 +2,6 @@
 committed PI-SAC record's windows, a synthetic record, and frames whose spread is known."""
 
 import doctest
-import importlib.util
 import json
 import math
 import subprocess
@@ -12,22 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.scripts import ROOT, load_script, run_script
 
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-last_action_share = _load("last_action_share")
+last_action_share = load_script("last_action_share")
 
 
 def _terms(*args: str) -> subprocess.CompletedProcess:
-    script = ROOT / "scripts" / "ceb_y1_terms.py"
-    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, cwd=ROOT)
+    return run_script("ceb_y1_terms", *args)
 
 
 def test_the_committed_cartpole_windows_and_their_bound():
@@ -108,7 +98,7 @@ def test_standardizing_keeps_the_share_of_independent_draws_near_one():
 
 @pytest.mark.parametrize("name, examples", [("ceb_y1_terms", 3), ("last_action_share", 4)])
 def test_the_scripts_doctests(name, examples):
-    result = doctest.testmod(_load(name))
+    result = doctest.testmod(load_script(name))
     assert result.attempted >= examples and result.failed == 0
 
 

@@ -2,26 +2,14 @@
 ``suite.load`` seeded with the episode's seed (the model's target position, which the task sets at
 reset), and the returns of the run's evals.json, episode by episode."""
 
-import importlib.util
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 from dm_control import suite
 
 from pisac_bench.seeding import eval_episode_seed
-
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "reacher_target_sectors.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("reacher_target_sectors", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tests.scripts import load_script, run_script
 
 
 def _run_dir(tmp_path: Path, task: str, seed: int, returns: list[list[float]]) -> Path:
@@ -40,7 +28,9 @@ def _run_dir(tmp_path: Path, task: str, seed: int, returns: list[list[float]]) -
 def test_the_targets_and_returns_are_those_of_raw_dm_control_and_the_record(tmp_path):
     returns = [[float(1000 * ((i + k) % 3 != 0)) for k in range(4)] for i in range(3)]
     run = _run_dir(tmp_path, "reacher-easy", 5, returns)
-    rows = _script().episode_starts(run, from_env_steps=1000, to_env_steps=2000)  # evaluations 1, 2
+    rows = load_script("reacher_target_sectors").episode_starts(
+        run, from_env_steps=1000, to_env_steps=2000
+    )  # evaluations 1, 2
     assert rows.shape == (8, 4)
     expected = []
     for i in (1, 2):
@@ -55,10 +45,7 @@ def test_the_targets_and_returns_are_those_of_raw_dm_control_and_the_record(tmp_
 
 def test_the_command_counts_failures_per_sector_and_refuses_other_tasks(tmp_path):
     run = _run_dir(tmp_path, "reacher-easy", 0, [[0.0, 990.0, 0.0], [970.0, 5.0, 1000.0]])
-    done = subprocess.run(
-        [sys.executable, str(SCRIPT), str(run), "--sectors", "2"],
-        capture_output=True, text=True, cwd=ROOT,
-    )  # fmt: skip
+    done = run_script("reacher_target_sectors", str(run), "--sectors", "2")
     assert done.returncode == 0, done.stderr
     assert f"{run}: 6 episodes, 3 below 100" in done.stdout
     halves = done.stdout.splitlines()[1]  # "  target angle (deg): -180: a/b, 0: c/d"
@@ -66,9 +53,7 @@ def test_the_command_counts_failures_per_sector_and_refuses_other_tasks(tmp_path
     assert sum(int(c.split("/")[0]) for c in cells) == 3
     assert sum(int(c.split("/")[1]) for c in cells) == 6
     other = _run_dir(tmp_path, "cartpole-swingup", 0, [[1.0]])
-    done = subprocess.run(
-        [sys.executable, str(SCRIPT), str(other)], capture_output=True, text=True, cwd=ROOT
-    )
+    done = run_script("reacher_target_sectors", str(other))
     assert done.returncode == 2
     assert "is a run of cartpole-swingup, not reacher-easy" in done.stderr
     assert "Traceback" not in done.stderr

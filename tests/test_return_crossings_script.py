@@ -2,15 +2,12 @@
 evaluations carry their updates) and a small long CSV whose updates follow its training rule."""
 
 import subprocess
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "return_crossings.py"
+from tests.scripts import load_script, run_script
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=ROOT)
+    return run_script("return_crossings", *args)
 
 
 def test_a_records_crossing_and_the_point_before_it():
@@ -50,10 +47,6 @@ def test_a_directory_without_evaluations_is_refused(tmp_path):
 
 def test_the_scripts_doctests():
     import doctest
-    import importlib.util
 
-    spec = importlib.util.spec_from_file_location("return_crossings", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    result = doctest.testmod(module)
+    result = doctest.testmod(load_script("return_crossings"))
     assert result.attempted >= 4 and result.failed == 0

@@ -1,24 +1,17 @@
 """scripts/sac_terms.py against hand-computed rows of a small run record, raw dm_control's action
 spec for the entropy target, and its refusal of a folder without SAC's terms."""
 
-import importlib.util
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 from dm_control import suite
 
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "sac_terms.py"
+from tests.scripts import load_script, run_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("sac_terms", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("sac_terms")
 
 
 def _window(updates: int, env_steps: int, critic: float, q1: float, alpha: float, entropy: float):
@@ -65,9 +58,7 @@ def test_rows_are_the_last_window_before_each_env_step_with_the_hand_computed_te
 
 def test_the_command_prints_a_markdown_table_and_refuses_a_run_without_the_terms(tmp_path):
     run = _run_dir(tmp_path)
-    done = subprocess.run(
-        [sys.executable, str(SCRIPT), str(run), "--at", "2000"], capture_output=True, text=True, cwd=ROOT
-    )
+    done = run_script("sac_terms", str(run), "--at", "2000")
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert lines[0].startswith("| run | env steps |") and len(lines) == 3
@@ -75,9 +66,7 @@ def test_the_command_prints_a_markdown_table_and_refuses_a_run_without_the_terms
     (run / "metrics.jsonl").write_text(
         json.dumps({"updates": 5, "env_steps": 100, "loss/critic": 1.0}) + "\n"
     )
-    done = subprocess.run(
-        [sys.executable, str(SCRIPT), str(run)], capture_output=True, text=True, cwd=ROOT
-    )
+    done = run_script("sac_terms", str(run))
     assert done.returncode == 2
     assert "has no training window with ['loss/critic', 'train/q1'" in done.stderr
     assert "Traceback" not in done.stderr
