@@ -185,7 +185,7 @@ class _Session:
         run, loop = self.run, self.run.state.loop
         if loop.agent_steps != run.resolved.initial_collect_agent_steps:
             return 0
-        return run.resolved.pretrain_updates - loop.pretrain_updates
+        return max(0, run.resolved.pretrain_updates - loop.pretrain_updates)
 
     def pretrain_at_episode_end(self) -> str | None:
         """The pre-training, where the collection ended with an episode: in chunks, with a stop between.
