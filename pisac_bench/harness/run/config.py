@@ -131,7 +131,8 @@ class RunConfig:
     max_wall_s: float | None = None
     """Stop within this many seconds of this session, checkpointed, at the last episode end
     before the limit (the next episode's length estimated from the last two; at least one episode
-    runs); the run stays ``running`` and the same command continues it (for time-limited jobs)."""
+    runs), or inside the pre-training at the last chunk of 100 steps before it; the run stays
+    ``running`` and the same command continues it (for time-limited jobs)."""
     video_env_steps: tuple[int, ...] = ()
     """Evaluation points (env steps) at which to record one episode as MP4 (needs opencv)."""
     numerics: str = "fast"
