@@ -73,8 +73,8 @@ __all__ = ["PRETRAIN_CHUNK_UPDATES", "PROGRESS_MODES", "TrainingFailed", "progre
 PRETRAIN_CHUNK_UPDATES = 100
 """Pre-training steps between two chances to stop (a first Ctrl-C, the wall-time limit), where the
 collection ends with an episode (every row of the protocol's table): about a minute of CEB steps
-on a CPU (0.28-0.6 s a step in bf16; docs/running.md), against the 1-2 hours of cheetah-run's or
-walker-walk's 10000."""
+on a CPU (0.28-0.63 s a step in bf16; docs/running.md), against the 0.8-1.8 hours of
+cheetah-run's or walker-walk's 10000."""
 
 
 class TrainingFailed(RuntimeError):
