@@ -59,13 +59,13 @@ def target_entropy(task: str, agent_config: dict[str, Any]) -> float:
         env.close()
 
 
-def td_rms_over_q1(critic_loss: float, q1: float) -> float:
-    """``sqrt(critic_loss) / |Q1|``: the root mean square TD error as a share of Q1 (nan at Q1 = 0).
+def td_rms(critic_loss: float) -> float:
+    """``sqrt(critic_loss)``: the root mean square TD error of ``0.5 * (MSE1 + MSE2)``, in return units.
 
-    >>> td_rms_over_q1(9.0, 60.0)
-    0.05
+    >>> td_rms(9.0)
+    3.0
     """
-    return math.sqrt(max(critic_loss, 0.0)) / abs(q1) if q1 else math.nan
+    return math.sqrt(max(critic_loss, 0.0))
 
 
 def rows(run_dir: Path, at_env_steps: list[int]) -> list[list[str]]:
@@ -90,12 +90,13 @@ def rows(run_dir: Path, at_env_steps: list[int]) -> list[list[str]]:
         if window is None or wanted > reached:
             continue  # before training, or past where the run has got to
         loss, q1 = window["loss/critic"], window["train/q1"]
+        error = td_rms(loss)
         mean_return = evals.get(wanted)
         out.append([
             name, f"{wanted}", f"{window['env_steps']}", f"{window['updates']}",
             "-" if mean_return is None else f"{mean_return:.1f}",
-            f"{loss:.3g}", f"{math.sqrt(max(loss, 0.0)):.2f}", f"{q1:.3g}",
-            f"{td_rms_over_q1(loss, q1):.3f}", f"{window['train/alpha']:.3f}",
+            f"{loss:.3g}", f"{error:.2f}", f"{q1:.3g}",
+            f"{error / abs(q1) if q1 else math.nan:.3f}", f"{window['train/alpha']:.3f}",
             f"{window['train/entropy'] - target:+.2f}",
         ])  # fmt: skip
     return out
